@@ -23,8 +23,10 @@ test: lint
 demo: $(STAMP)
 	.venv/bin/surgeme demo $(WORKDIR)
 
+BENCHES := $(wildcard bench/ingest.py bench/stream.py)
+
 bench: $(STAMP)
-	$(PY) bench/run_all.py
+	@for b in $(BENCHES); do echo "== $$b"; $(PY) $$b || exit 1; done
 
 clean:
 	rm -rf .venv work
