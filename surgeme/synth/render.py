@@ -1,0 +1,214 @@
+"""Video rendered from the kinematics through a pinhole camera looking down at the work surface.
+
+The scene is a textured, lit work surface with a practice pad (drawn once per camera and trial: a
+world-space texture warped onto the image by the plane's homography), and two instruments drawn per
+frame: a dark shaft from each patient-side tip towards its remote centre of motion (so it enters from
+the left or right image edge), a dark clevis at the tip and two jaws opening with the gripper angle.
+The tools' motion in the image is therefore the kinematics' motion, and nothing else moves.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass
+from functools import lru_cache
+
+import cv2
+import numpy as np
+
+from surgeme.synth.motion import OPEN, RCM, Kinematics
+
+STEREO_BASELINE = 0.02
+"""Distance (m) between the two cameras (capture1 left, capture2 right), both aimed at the pad centre."""
+CAMERA_HEIGHT = 0.13
+CAMERA_BACK = 0.045
+"""The cameras sit this far towards the viewer (−y) from the pad centre, so they look down at a slant."""
+FOCAL = 1.0
+"""Focal length in units of the image width (about 53° horizontal field of view)."""
+
+SHAFT_RADIUS = 0.0025
+JAW_LENGTH = 0.009
+MAX_JAW_HALF_ANGLE = 0.35
+"""Half-opening of the jaws (rad) at the open gripper angle (motion.OPEN)."""
+GRIP_CLOSED = -1.0
+"""Gripper angle (rad) at which the drawn jaws are shut; they open linearly from there up to motion.OPEN."""
+
+_SHAFT, _HIGHLIGHT, _BAND, _WRIST, _JAW = (
+    (58, 56, 54),
+    (96, 94, 92),
+    (120, 124, 128),
+    (34, 34, 36),
+    (150, 150, 155),
+)
+
+
+@dataclass(frozen=True)
+class Camera:
+    """Pinhole camera: ``pixel ~ K (R X + t)`` for a world point X."""
+
+    K: np.ndarray
+    R: np.ndarray
+    t: np.ndarray
+    size: tuple[int, int]
+
+    def to_camera(self, points: np.ndarray) -> np.ndarray:
+        return np.asarray(points) @ self.R.T + self.t
+
+    def project(self, points: np.ndarray) -> np.ndarray:
+        """Pixel coordinates (…, 2) of world points (…, 3) in front of the camera."""
+        c = self.to_camera(points) @ self.K.T
+        return c[..., :2] / c[..., 2:]
+
+
+def cameras(size: tuple[int, int]) -> dict[str, Camera]:
+    """The stereo pair, by surgeme camera name ("left" is capture1, "right" capture2)."""
+    width, height = size
+    f = FOCAL * width
+    K = np.array([[f, 0.0, width / 2], [0.0, f, height / 2], [0.0, 0.0, 1.0]])
+    pair = {}
+    for name, side in (("left", -0.5), ("right", 0.5)):
+        centre = np.array([side * STEREO_BASELINE, -CAMERA_BACK, CAMERA_HEIGHT])
+        forward = -centre / np.linalg.norm(centre)
+        right = np.cross(forward, [0.0, 1.0, 0.0])
+        right /= np.linalg.norm(right)
+        down = np.cross(forward, right)
+        R = np.stack([right, down, forward])
+        pair[name] = Camera(K, R, -R @ centre, size)
+    return pair
+
+
+_TEXTURE_EXTENT = (-0.12, 0.12, -0.09, 0.14)
+"""x min, x max, y min, y max (m) of the surface texture; wider than any view."""
+
+
+@lru_cache(maxsize=8)
+def surface_texture(task: str, resolution: float, seed: int) -> np.ndarray:
+    """The work surface seen from straight above, ``resolution`` metres per pixel, BGR uint8.
+
+    Drape and practice pad with multi-scale noise (for optical flow to track) and the task's marks:
+    an incision with stitch marks (Suturing), a row of rings (Needle_Passing), a tube (Knot_Tying).
+    Depends only on (task, resolution, seed), so every trial of a task shares the bench.
+    """
+    x0, x1, y0, y1 = _TEXTURE_EXTENT
+    width, height = round((x1 - x0) / resolution), round((y1 - y0) / resolution)
+    rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(7, len(task), sum(map(ord, task)))))
+
+    def px(x: float, y: float) -> tuple[int, int]:
+        return round((x - x0) / resolution), round((y1 - y) / resolution)
+
+    def mm(value: float) -> int:
+        return max(1, round(value / 1000 / resolution))
+
+    image = np.empty((height, width, 3), np.float32)
+    image[:] = (96, 122, 74)  # drape
+    pad = np.zeros((height, width), np.uint8)
+    cv2.rectangle(pad, px(-0.045, 0.035), px(0.045, -0.035), 255, -1)
+    pad = cv2.GaussianBlur(pad, (0, 0), mm(1.5)).astype(np.float32)[..., None] / 255
+    image = image * (1 - pad) + np.float32([150, 162, 205]) * pad
+    marks = np.zeros((height, width), np.uint8)
+    if task == "Suturing":
+        cv2.line(marks, px(0.0, -0.025), px(0.0, 0.025), 255, mm(0.8), cv2.LINE_AA)
+        for y in np.arange(-0.02, 0.021, 0.005):
+            for x in (-0.006, 0.006):
+                cv2.circle(marks, px(x, y), mm(0.7), 255, -1, cv2.LINE_AA)
+    elif task == "Needle_Passing":
+        for x in (-0.018, -0.006, 0.006, 0.018):
+            cv2.ellipse(marks, px(x, 0.0), (mm(3.0), mm(1.5)), 0, 0, 360, 255, mm(0.8), cv2.LINE_AA)
+    else:
+        cv2.line(marks, px(-0.025, 0.008), px(0.025, 0.008), 255, mm(4.0), cv2.LINE_AA)
+    colour = np.float32([50, 50, 120]) if task != "Knot_Tying" else np.float32([70, 170, 200])
+    alpha = marks.astype(np.float32)[..., None] / 255
+    image = image * (1 - alpha) + colour * alpha
+    noise = np.zeros((height, width), np.float32)
+    for scale, amount in ((0.3, 9.0), (1.2, 9.0), (5.0, 10.0)):
+        layer = cv2.GaussianBlur(
+            rng.standard_normal((height, width)).astype(np.float32), (0, 0), scale / 1000 / resolution
+        )
+        noise += amount * layer / max(float(layer.std()), 1e-6)
+    return np.clip(image + noise[..., None], 0, 255).astype(np.uint8)
+
+
+def background(task: str, camera: Camera, seed: int) -> np.ndarray:
+    """The still scene seen by ``camera``: the surface texture warped by the plane's homography, lit by
+    the endoscope's light (bright at the centre, falling off towards the corners)."""
+    width, height = camera.size
+    depth = float(np.linalg.norm(camera.t))
+    resolution = depth / camera.K[0, 0]
+    texture = surface_texture(task, round(resolution, 7), seed)
+    x0, _, _, y1 = _TEXTURE_EXTENT
+    to_world = np.array([[resolution, 0.0, x0], [0.0, -resolution, y1], [0.0, 0.0, 1.0]])
+    plane = np.stack([camera.R[:, 0], camera.R[:, 1], camera.t], axis=1)
+    homography = camera.K @ plane @ to_world
+    image = cv2.warpPerspective(
+        texture, homography, (width, height), flags=cv2.INTER_AREA, borderMode=cv2.BORDER_REFLECT
+    )
+    u, v = np.meshgrid((np.arange(width) - width / 2) / width, (np.arange(height) - height / 2) / width)
+    light = 1.05 - 0.9 * (u**2 + v**2) + 0.1 * u
+    return np.clip(image * light[..., None], 0, 255).astype(np.uint8)
+
+
+_SHIFT = 4  # fixed-point bits for sub-pixel, anti-aliased drawing
+
+
+def _quad(
+    image: np.ndarray, a: np.ndarray, b: np.ndarray, ra: float, rb: float, colour, offset: float = 0.0
+) -> None:
+    """Fill the quadrilateral around segment a-b (pixels) with half-widths ra at a and rb at b."""
+    d = b - a
+    n = np.array([-d[1], d[0]]) / max(float(np.hypot(*d)), 1e-9)
+    corners = np.array(
+        [
+            a + n * ra * (offset + 1),
+            b + n * rb * (offset + 1),
+            b + n * rb * (offset - 1),
+            a + n * ra * (offset - 1),
+        ]
+    )
+    cv2.fillConvexPoly(image, np.round(corners * (1 << _SHIFT)).astype(np.int32), colour, cv2.LINE_AA, _SHIFT)
+
+
+def _draw_tool(
+    image: np.ndarray, camera: Camera, hand: int, tip: np.ndarray, rotation: np.ndarray, grip: float
+) -> None:
+    f = camera.K[0, 0]
+    axis = RCM[hand] - tip
+    axis /= np.linalg.norm(axis)
+    # Shaft up to where it has surely left the image, but not so close to the camera that it degenerates.
+    length = 0.12
+    while camera.to_camera(tip + length * axis)[2] < 0.03 and length > 0.02:
+        length *= 0.8
+    points = np.array([tip, tip + 0.004 * axis, tip + 0.015 * axis, tip + 0.02 * axis, tip + length * axis])
+    pixels = camera.project(points)
+    radius = f * SHAFT_RADIUS / camera.to_camera(points)[:, 2]
+    _quad(image, pixels[1], pixels[4], radius[1], radius[4], _SHAFT)
+    _quad(image, pixels[2], pixels[3], radius[2], radius[3], _BAND)
+    _quad(image, pixels[1], pixels[4], 0.18 * radius[1], 0.18 * radius[4], _HIGHLIGHT, offset=2.5)
+    half = MAX_JAW_HALF_ANGLE * float(np.clip((grip - GRIP_CLOSED) / (OPEN - GRIP_CLOSED), 0.0, 1.0))
+    for sign in (1.0, -1.0):
+        direction = np.cos(half) * rotation[:, 2] + sign * np.sin(half) * rotation[:, 1]
+        end = camera.project(tip + JAW_LENGTH * direction)
+        jaw = f * 0.0008 / camera.to_camera(tip)[2]
+        _quad(image, pixels[0], end, jaw, 0.6 * jaw, _JAW)
+    _quad(image, pixels[0], pixels[1], 0.85 * radius[0], 0.85 * radius[1], _WRIST)
+    centre = np.round(pixels[0] * (1 << _SHIFT)).astype(np.int32)
+    cv2.circle(
+        image,
+        tuple(int(c) for c in centre),
+        int(0.7 * radius[0] * (1 << _SHIFT)),
+        _WRIST,
+        -1,
+        cv2.LINE_AA,
+        _SHIFT,
+    )
+
+
+def frames(kinematics: Kinematics, camera: Camera, scene: np.ndarray) -> Iterator[np.ndarray]:
+    """One BGR frame per kinematics frame: the still scene with both instruments drawn, farther one first."""
+    for position, rotation, grip in zip(
+        kinematics.position, kinematics.rotation, kinematics.gripper, strict=True
+    ):
+        image = scene.copy()
+        depths = camera.to_camera(position)[:, 2]
+        for hand in np.argsort(-depths):
+            _draw_tool(image, camera, int(hand), position[hand], rotation[hand], float(grip[hand]))
+        yield image
