@@ -1,0 +1,89 @@
+"""The paper's encoder-decoder, at any input size.
+
+Encoder: the 25 flow fields of a window stacked as 50 channels (100 with both cameras) ->
+conv 96 k5 s2, pool, conv 256 k3 s2, pool, conv 512 k3, pool, conv 512 k3, pool -> fully connected 4096
+-> the embedding, with ReLU between layers. Convolutions pad to keep "same" sizes and the 2x2 max pools
+round up (``ceil_mode``), so a spatial side never shrinks below 1: 240x320 ends at 4x5, 60x80 at 1x2,
+48x64 at 1x1, and even 8x8 at 1x1. The flatten size is computed from the input size at construction.
+
+Decoder (shallow): embedding -> ReLU -> fully connected ``hidden`` -> ReLU -> fully connected to the 25
+kinematics vectors of the window.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from surgeme.store.windows import N_FIELDS
+
+HIDDEN = 4096
+
+
+def _conv(in_channels: int, out_channels: int, kernel: int, stride: int) -> list[nn.Module]:
+    return [
+        nn.Conv2d(in_channels, out_channels, kernel, stride=stride, padding=kernel // 2),
+        nn.ReLU(inplace=True),
+        nn.MaxPool2d(2, ceil_mode=True),
+    ]
+
+
+class Encoder(nn.Module):
+    """(B, 25 * 2 * cameras, H, W) stacked flow -> (B, embedding_dim)."""
+
+    def __init__(self, in_channels: int, size: tuple[int, int], embedding_dim: int) -> None:
+        super().__init__()
+        self.features = nn.Sequential(
+            *_conv(in_channels, 96, 5, 2),
+            *_conv(96, 256, 3, 2),
+            *_conv(256, 512, 3, 1),
+            *_conv(512, 512, 3, 1),
+            nn.Flatten(),
+        )
+        with torch.no_grad():
+            flat = self.features(torch.zeros(1, in_channels, *size)).shape[1]
+        self.head = nn.Sequential(
+            nn.Linear(flat, HIDDEN), nn.ReLU(inplace=True), nn.Linear(HIDDEN, embedding_dim)
+        )
+
+    def forward(self, flow: torch.Tensor) -> torch.Tensor:
+        return self.head(self.features(flow))
+
+
+class Decoder(nn.Module):
+    """(B, embedding_dim) -> (B, 25, n_targets)."""
+
+    def __init__(self, embedding_dim: int, n_targets: int, hidden: int) -> None:
+        super().__init__()
+        self.n_targets = n_targets
+        self.layers = nn.Sequential(
+            nn.ReLU(),
+            nn.Linear(embedding_dim, hidden),
+            nn.ReLU(inplace=True),
+            nn.Linear(hidden, N_FIELDS * n_targets),
+        )
+
+    def forward(self, embedding: torch.Tensor) -> torch.Tensor:
+        return self.layers(embedding).view(-1, N_FIELDS, self.n_targets)
+
+
+class FlowToKinematics(nn.Module):
+    """Encoder and decoder together; ``forward`` takes (B, 25, C, H, W) float flow at the model's size."""
+
+    def __init__(
+        self,
+        cameras: int,
+        size: tuple[int, int],
+        embedding_dim: int,
+        n_targets: int,
+        decoder_hidden: int = 1024,
+    ) -> None:
+        super().__init__()
+        self.encoder = Encoder(N_FIELDS * 2 * cameras, size, embedding_dim)
+        self.decoder = Decoder(embedding_dim, n_targets, decoder_hidden)
+
+    def embed(self, flow: torch.Tensor) -> torch.Tensor:
+        return self.encoder(flow.flatten(1, 2))
+
+    def forward(self, flow: torch.Tensor) -> torch.Tensor:
+        return self.decoder(self.embed(flow))

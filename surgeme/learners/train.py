@@ -1,0 +1,366 @@
+"""The training loop: flow windows -> kinematics, MSE on standardised targets, Adam, atomic checkpoints.
+
+Exact resume: the window order is a pure function of (seed, epoch) (``WindowSampler``), the checkpoint
+records model, optimiser, RNG states and the position (epoch, step) with the epoch's running sums, so a
+run killed anywhere and resumed from its last checkpoint takes the same steps on the same batches as an
+uninterrupted run and ends with the same weights.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import hashlib
+import json
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import torch
+import torch.nn.functional as F
+from torch.nn.parallel import DistributedDataParallel
+from tqdm import tqdm
+
+from surgeme.errors import SurgemeError
+from surgeme.learners import distributed
+from surgeme.learners.checkpoint import CHECKPOINT, load_checkpoint, rng_state, save_checkpoint, set_rng_state
+from surgeme.learners.inputs import resize_flow
+from surgeme.learners.metrics import write_metrics
+from surgeme.learners.model import FlowToKinematics
+from surgeme.learners.normalise import Standardiser
+from surgeme.learners.settings import TARGETS, TrainSettings, parse_size, read_settings
+from surgeme.store import TrialCache, make_buffer, make_windows, open_cache, open_store, to_device
+from surgeme.store.store import Store
+
+SETTINGS_FILE = "settings.json"
+
+
+class StepLimitReached(Exception):
+    """Raised by ``train(..., stop_after_steps=N)``: simulates a run killed after N steps (tests)."""
+
+
+@dataclass
+class Split:
+    train: pd.DataFrame
+    val: pd.DataFrame
+    val_surgeons: tuple[str, ...]
+
+
+def default_val_surgeons(surgeons: list[str], seed: int) -> tuple[str, ...]:
+    """Two surgeons held out when there are at least six, one when at least two, chosen from the seed."""
+    count = 2 if len(surgeons) >= 6 else 1 if len(surgeons) >= 2 else 0
+    chosen = np.random.default_rng(seed).choice(sorted(surgeons), size=count, replace=False)
+    return tuple(sorted(str(s) for s in chosen))
+
+
+def split_windows(windows: pd.DataFrame, settings: TrainSettings) -> Split:
+    """Training and validation windows: excluded surgeons dropped, validation surgeons held out."""
+    kept = windows[~windows["surgeon"].isin(settings.exclude_surgeons)]
+    surgeons = sorted(kept["surgeon"].unique())
+    if settings.val_surgeons is None:
+        val_surgeons = default_val_surgeons(surgeons, settings.seed)
+    else:
+        val_surgeons = tuple(settings.val_surgeons)
+        unknown = sorted(set(val_surgeons) - set(surgeons))
+        if unknown:
+            raise SurgemeError(
+                f"--val-surgeons {','.join(unknown)}: no windows of those surgeons to validate on"
+            )
+    held = kept["surgeon"].isin(val_surgeons)
+    split = Split(kept[~held].reset_index(drop=True), kept[held].reset_index(drop=True), val_surgeons)
+    if split.train.empty:
+        raise SurgemeError("no training windows left after excluding and holding out surgeons")
+    return split
+
+
+def build_model(settings: TrainSettings) -> FlowToKinematics:
+    """The architecture for these settings, initialised from the seed (also the untrained baseline)."""
+    torch.manual_seed(settings.seed)
+    cameras = 2 if settings.cameras == "both" else 1
+    return FlowToKinematics(
+        cameras, parse_size(settings.size), settings.embedding_dim, len(TARGETS[settings.targets])
+    )
+
+
+def model_input(batch, size: tuple[int, int], device: torch.device) -> tuple[torch.Tensor, torch.Tensor]:
+    """A buffer batch -> (flow at the model's size, raw kinematics), both float32 on ``device``."""
+    batch = to_device(batch, device)
+    return resize_flow(batch["flow"], size), batch["kinematics"]
+
+
+def autocast(device: torch.device):
+    if device.type == "cuda":
+        return torch.autocast("cuda", dtype=torch.bfloat16)
+    return contextlib.nullcontext()
+
+
+def train(
+    store_path: Path | str,
+    run: Path | str,
+    settings: TrainSettings,
+    *,
+    resume: bool = False,
+    progress: bool = True,
+    stop_after_steps: int | None = None,
+    rank_digests: bool = False,
+) -> pd.DataFrame:
+    """Train (or resume) the run in ``run`` on ``store_path``'s windows; returns the metrics per epoch.
+
+    ``rank_digests`` makes every process write ``RUN/weights-rank<r>.sha256`` at the end (tests of
+    distributed training); otherwise only the main process writes.
+    """
+    settings.check()
+    run = Path(run)
+    store = open_store(store_path)
+    settings = dataclasses.replace(settings, tasks=tuple(store.select_tasks(settings.tasks)))
+    state = _previous_state(run, settings, resume)
+    process = distributed.start()
+    try:
+        if settings.deterministic:
+            torch.use_deterministic_algorithms(True, warn_only=True)
+        return _train(store, run, settings, state, process, progress, stop_after_steps, rank_digests)
+    finally:
+        distributed.stop(process)
+
+
+def _previous_state(run: Path, settings: TrainSettings, resume: bool) -> dict | None:
+    """The checkpoint to resume from, after checking that the folder holds this run and nothing else."""
+    checkpoint = run / CHECKPOINT
+    recorded = None
+    if checkpoint.exists():
+        if not resume:
+            raise SurgemeError(
+                f"{run} already holds a run; pass --resume to continue it, or choose a new folder"
+            )
+        state = load_checkpoint(checkpoint)
+        recorded = TrainSettings.from_json(state["settings"])
+    elif (run / SETTINGS_FILE).exists():
+        state, recorded = None, read_settings(run / SETTINGS_FILE)
+    else:
+        return None
+    differences = recorded.differences(settings)
+    if differences:
+        raise SurgemeError(
+            f"{run} holds a run with other settings ({', '.join(differences)}); choose a new folder"
+        )
+    return state
+
+
+def _open_cache(store: Store, settings: TrainSettings, process: distributed.Process) -> TrialCache:
+    """The main process builds the cache if needed; the others wait, then open it."""
+    if process.main:
+        cache = open_cache(store, settings.tasks, settings.cameras)
+    distributed.barrier(process)
+    if not process.main:
+        cache = open_cache(store, settings.tasks, settings.cameras, progress=False)
+    height, width = parse_size(settings.size)
+    stored = cache.frame_size
+    if height > stored[0] or width > stored[1]:
+        raise SurgemeError(f"--size {settings.size} is larger than the store's {stored[1]}x{stored[0]}")
+    return cache
+
+
+def _train(
+    store: Store,
+    run: Path,
+    settings: TrainSettings,
+    state: dict | None,
+    process: distributed.Process,
+    progress: bool,
+    stop_after_steps: int | None,
+    rank_digests: bool,
+) -> pd.DataFrame:
+    windows = make_windows(store, settings.policy, settings.tasks, settings.hop)
+    split = split_windows(windows, settings)
+    cache = _open_cache(store, settings, process)
+    device, size = process.device, parse_size(settings.size)
+
+    model = build_model(settings).to(device)
+    optimiser = torch.optim.Adam(model.parameters(), lr=settings.lr, weight_decay=settings.weight_decay)
+    if state is None:
+        standardiser = Standardiser.fit(cache, split.train["trial"].unique(), TARGETS[settings.targets])
+        epoch, step, history, running = 0, 0, [], _Running()
+    else:
+        model.load_state_dict(state["model"])
+        optimiser.load_state_dict(state["optimiser"])
+        set_rng_state(state["rng"])
+        standardiser = Standardiser.from_state_dict(state["standardiser"])
+        epoch, step, history = state["epoch"], state["step"], state["history"]
+        running = _Running(**state["running"])
+    if process.main:
+        run.mkdir(parents=True, exist_ok=True)
+        _write_json(run / SETTINGS_FILE, settings.to_json() | {"val_surgeons_used": list(split.val_surgeons)})
+    trained = DistributedDataParallel(model) if process.world > 1 else model
+
+    def save(epoch: int, step: int) -> None:
+        if process.main:
+            save_checkpoint(
+                run / CHECKPOINT,
+                {
+                    "model": model.state_dict(),
+                    "optimiser": optimiser.state_dict(),
+                    "settings": settings.to_json(),
+                    "standardiser": standardiser.state_dict(),
+                    "epoch": epoch,
+                    "step": step,
+                    "history": history,
+                    "running": dataclasses.asdict(running),
+                    "rng": rng_state(),
+                    "val_surgeons": list(split.val_surgeons),
+                },
+            )
+
+    buffer = make_buffer(
+        cache,
+        split.train,
+        batch_size=settings.batch_size,
+        seed=settings.seed,
+        rank=process.rank,
+        world=process.world,
+        epoch=epoch,
+        step=step,
+        stop_epoch=settings.epochs,
+        pin_memory=device.type == "cuda",
+    )
+    steps_per_epoch = buffer.sampler.steps_per_epoch
+    steps_taken = 0
+    while epoch < settings.epochs:
+        bar = tqdm(
+            total=steps_per_epoch,
+            initial=step,
+            desc=f"epoch {epoch + 1}/{settings.epochs}",
+            disable=not (progress and process.main),
+        )
+        model.train()
+        while step < steps_per_epoch:
+            started = time.perf_counter()
+            batch = buffer.sample()
+            waited = time.perf_counter() - started
+            flow, kinematics = model_input(batch, size, device)
+            target = standardiser(kinematics)
+            with autocast(device):
+                prediction = trained(flow)
+            loss = F.mse_loss(prediction.float(), target)
+            optimiser.zero_grad(set_to_none=True)
+            loss.backward()
+            optimiser.step()
+            value = loss.item()
+            running.add(value, len(target), waited, time.perf_counter() - started)
+            step += 1
+            steps_taken += 1
+            bar.update()
+            bar.set_postfix(loss=f"{value:.4f}")
+            if settings.checkpoint_every and step % settings.checkpoint_every == 0 and step < steps_per_epoch:
+                save(epoch, step)
+            if stop_after_steps is not None and steps_taken >= stop_after_steps:
+                bar.close()
+                raise StepLimitReached(f"stopped after {steps_taken} steps")
+        bar.close()
+        history.append(
+            _epoch_row(
+                epoch, running, process, evaluate(model, cache, split.val, standardiser, settings, process)
+            )
+        )
+        epoch, step, running = epoch + 1, 0, _Running()
+        save(epoch, step)
+        if process.main:
+            write_metrics(run, history)
+            row = history[-1]
+            if progress:
+                tqdm.write(
+                    f"epoch {row['epoch']}: train {row['train_loss']:.4f}  val {row['val_loss']:.4f}"
+                    f"  trivial {row['trivial_val_loss']:.4f}"
+                )
+    if rank_digests:
+        _write_digest(run, model, process)
+    return pd.DataFrame(history)
+
+
+@dataclass
+class _Running:
+    """An epoch's sums so far (kept in mid-epoch checkpoints)."""
+
+    loss_sum: float = 0.0
+    samples: int = 0
+    wait_seconds: float = 0.0
+    step_seconds: float = 0.0
+
+    def add(self, loss: float, samples: int, waited: float, seconds: float) -> None:
+        self.loss_sum += loss * samples
+        self.samples += samples
+        self.wait_seconds += waited
+        self.step_seconds += seconds
+
+
+def _epoch_row(epoch: int, running: _Running, process: distributed.Process, val: tuple[float, float]) -> dict:
+    loss_sum, samples = distributed.all_sum(process, [running.loss_sum, float(running.samples)])
+    seconds = running.step_seconds
+    return {
+        "epoch": epoch + 1,
+        "train_loss": loss_sum / samples,
+        "val_loss": val[0],
+        "trivial_val_loss": val[1],
+        "seconds": seconds,
+        "samples_per_second": samples / seconds if seconds else float("nan"),
+        "data_wait_share": running.wait_seconds / seconds if seconds else float("nan"),
+    }
+
+
+@torch.no_grad()
+def evaluate(
+    model: FlowToKinematics,
+    cache: TrialCache,
+    windows: pd.DataFrame,
+    standardiser: Standardiser,
+    settings: TrainSettings,
+    process: distributed.Process,
+) -> tuple[float, float]:
+    """(MSE of the model, MSE of the trivial predictor) on ``windows``, in standardised units.
+
+    The trivial predictor is the training mean, i.e. 0 after standardisation. NaN without windows.
+    """
+    if windows.empty:
+        return float("nan"), float("nan")
+    model.eval()
+    buffer = make_buffer(
+        cache,
+        windows,
+        batch_size=settings.batch_size,
+        shuffle=False,
+        pad=False,
+        rank=process.rank,
+        world=process.world,
+        stop_epoch=1,
+        pin_memory=process.device.type == "cuda",
+    )
+    size = parse_size(settings.size)
+    errors = trivial = count = 0.0
+    for _ in range(buffer.sampler.steps_per_epoch):
+        flow, kinematics = model_input(buffer.sample(), size, process.device)
+        target = standardiser(kinematics)
+        with autocast(process.device):
+            prediction = model(flow)
+        errors += F.mse_loss(prediction.float(), target, reduction="sum").item()
+        trivial += target.square().sum().item()
+        count += target.numel()
+    errors, trivial, count = distributed.all_sum(process, [errors, trivial, count])
+    model.train()
+    return errors / count, trivial / count
+
+
+def _write_json(path: Path, data: dict) -> None:
+    temporary = path.with_name(f".{path.name}.tmp")
+    temporary.write_text(json.dumps(data, indent=1))
+    os.replace(temporary, path)
+
+
+def _write_digest(run: Path, model: torch.nn.Module, process: distributed.Process) -> None:
+    digest = hashlib.sha256()
+    for name, tensor in sorted(model.state_dict().items()):
+        digest.update(name.encode())
+        digest.update(tensor.detach().cpu().contiguous().numpy().tobytes())
+    run.mkdir(parents=True, exist_ok=True)
+    (run / f"weights-rank{process.rank}.sha256").write_text(digest.hexdigest())
