@@ -15,6 +15,8 @@ from surgeme.errors import SurgemeError
 COMMANDS: dict[str, str] = {
     "synth": "surgeme.synth.command",
     "summary": "surgeme.ingest.summary",
+    "train": "surgeme.learners.train_command",
+    "embed": "surgeme.learners.embed_command",
 }
 
 
