@@ -1,0 +1,114 @@
+"""Figures for the report: UMAP pictures of a representation, and the learner's loss curve.
+
+UMAP runs with a fixed ``random_state`` (which makes it single-threaded) on at most ``max_points``
+windows, drawn at random with the same seed, so that the same table gives the same picture.
+"""
+
+from __future__ import annotations
+
+import io
+import warnings
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+import pandas as pd
+
+from surgeme.errors import SurgemeError
+from surgeme.evaluation.files import write_atomic
+from surgeme.ingest.jigsaws import GESTURES, SKILLS
+
+RUN_COLUMNS: tuple[str, ...] = ("epoch", "train_loss", "val_loss", "trivial_val_loss")
+MIN_UMAP_POINTS = 10
+
+
+def label_order(values: np.ndarray | list) -> list[str]:
+    """Labels in JIGSAWS order (G1..G15, then N, I, E), anything else alphabetically after them."""
+    known = {name: i for i, name in enumerate((*GESTURES, *SKILLS))}
+    return sorted({str(v) for v in values}, key=lambda v: (known.get(v, len(known)), v))
+
+
+def _save(figure: plt.Figure, path: Path) -> Path:
+    buffer = io.BytesIO()
+    figure.savefig(buffer, format="png", dpi=110, bbox_inches="tight")
+    plt.close(figure)
+    return write_atomic(path, buffer.getvalue())
+
+
+def umap_figure(
+    features: np.ndarray,
+    colourings: dict[str, np.ndarray],
+    title: str,
+    path: Path | str,
+    max_points: int = 5000,
+    n_neighbors: int = 15,
+    seed: int = 0,
+) -> Path:
+    """One UMAP of ``features`` drawn once per colouring (e.g. gesture, skill), side by side, as a PNG."""
+    import umap  # numba compiles on import: pay for it only when a picture is asked for
+
+    if len(features) < MIN_UMAP_POINTS:
+        raise SurgemeError(f"{title}: {len(features)} windows are too few for a UMAP picture")
+    chosen = np.arange(len(features))
+    if len(features) > max_points:
+        chosen = np.sort(np.random.default_rng(seed).choice(len(features), max_points, replace=False))
+    # compatibility_layout: umap-learn 0.5's pipeline, the one the paper's pictures came from; pinned so
+    # that an upgrade changing the default does not silently change the figures.
+    reducer = umap.UMAP(
+        n_neighbors=min(n_neighbors, len(chosen) - 1), random_state=seed, compatibility_layout=True
+    )
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)  # "n_jobs overridden by random_state", small data
+        points = reducer.fit_transform(features[chosen])
+    figure, axes = plt.subplots(1, len(colourings), figsize=(5.5 * len(colourings), 4.8), squeeze=False)
+    for axis, (name, labels) in zip(axes[0], colourings.items(), strict=True):
+        labels = np.asarray(labels, dtype=str)[chosen]
+        order = label_order(labels)
+        palette = plt.get_cmap("tab20" if len(order) > 10 else "tab10")
+        for i, label in enumerate(order):
+            mask = labels == label
+            axis.scatter(*points[mask].T, s=6, color=palette(i % palette.N), label=f"{label} ({mask.sum()})")
+        axis.set_title(f"coloured by {name}")
+        axis.set_xticks([])
+        axis.set_yticks([])
+        axis.legend(fontsize=7, markerscale=2, loc="best", frameon=False)
+    shown = (
+        f"{len(chosen)} of {len(features)} windows"
+        if len(chosen) < len(features)
+        else f"{len(chosen)} windows"
+    )
+    figure.suptitle(f"{title} ({shown})")
+    return _save(figure, Path(path))
+
+
+def read_run_metrics(run: Path | str) -> pd.DataFrame:
+    """``RUN/metrics.csv`` from the learner: one row per epoch with the train, val and trivial losses."""
+    path = Path(run) / "metrics.csv"
+    try:
+        metrics = pd.read_csv(path)
+    except (OSError, pd.errors.ParserError, pd.errors.EmptyDataError) as error:
+        raise SurgemeError(f"{path}: cannot read the run's metrics ({error})") from None
+    missing = [c for c in RUN_COLUMNS if c not in metrics.columns]
+    if missing:
+        raise SurgemeError(f"{path}: lacks column(s) {', '.join(missing)}")
+    if metrics.empty:
+        raise SurgemeError(f"{path}: no epochs")
+    return metrics
+
+
+def loss_curve(metrics: pd.DataFrame, path: Path | str, title: str = "learner loss") -> Path:
+    """Training and validation loss against the trivial predictor's validation loss, per epoch."""
+    figure, axis = plt.subplots(figsize=(6, 4))
+    axis.plot(metrics["epoch"], metrics["train_loss"], marker="o", ms=3, label="train")
+    axis.plot(metrics["epoch"], metrics["val_loss"], marker="o", ms=3, label="validation")
+    axis.plot(
+        metrics["epoch"], metrics["trivial_val_loss"], ls="--", color="grey", label="trivial (validation)"
+    )
+    axis.set_xlabel("epoch")
+    axis.set_ylabel("MSE")
+    axis.set_title(title)
+    axis.legend(frameon=False)
+    return _save(figure, Path(path))
