@@ -17,6 +17,7 @@ COMMANDS: dict[str, str] = {
     "summary": "surgeme.ingest.summary",
     "train": "surgeme.learners.train_command",
     "embed": "surgeme.learners.embed_command",
+    "evaluate": "surgeme.evaluation.command",
 }
 
 

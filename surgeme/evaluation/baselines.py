@@ -18,19 +18,15 @@ from surgeme.errors import SurgemeError
 from surgeme.ingest.jigsaws import N_KINEMATICS
 from surgeme.store.embeddings import KINEMATICS
 
-WINDOW_FRAMES = 50
-WINDOW_STRIDE = 2
-WINDOW_ROWS = WINDOW_FRAMES // WINDOW_STRIDE
-
 
 def window_features(kinematics: np.ndarray, start_frame: int) -> np.ndarray:
     """The flattened (25 x 76) kinematics of the window starting at ``start_frame``."""
-    rows = kinematics[start_frame : start_frame + WINDOW_FRAMES : WINDOW_STRIDE]
-    if start_frame < 0 or len(rows) != WINDOW_ROWS:
+    frames = store_api.window_frames(start_frame)
+    if start_frame < 0 or frames[-1] >= len(kinematics):
         raise SurgemeError(
             f"window at frame {start_frame} runs past the trial's {len(kinematics)} kinematics rows"
         )
-    return np.asarray(rows, dtype=np.float32).reshape(-1)
+    return np.asarray(kinematics[frames], dtype=np.float32).reshape(-1)
 
 
 def kinematics_table(
@@ -39,11 +35,10 @@ def kinematics_table(
     """Rows shaped like an embeddings table (checkpoint ``kinematics``) and their (N, 1900) features."""
     store = store_api.open_store(store_path)
     windows = store_api.make_windows(store, policy=policy, tasks=tasks).reset_index(drop=True)
-    features = np.empty((len(windows), WINDOW_ROWS * N_KINEMATICS), dtype=np.float32)
+    features = np.empty((len(windows), store_api.N_FIELDS * N_KINEMATICS), dtype=np.float32)
     starts = windows["start_frame"].to_numpy()
     for trial, index in windows.groupby("trial").indices.items():
         kinematics = store.kinematics(trial)
         for i in index:
             features[i] = window_features(kinematics, int(starts[i]))
-    rows = windows.assign(encoder_tasks="", checkpoint=KINEMATICS)
-    return rows, features
+    return windows.assign(encoder_tasks="", checkpoint=KINEMATICS), features

@@ -243,7 +243,8 @@ def to_markdown(blocks: list[Block]) -> str:
             lines += ["| " + " | ".join(_md_cell(c) for c in row) + " |" for row in block.rows]
             lines.append("")
         else:
-            lines += [f"![{block.caption}]({block.path})", "", f"*{block.caption}*", ""]
+            alt = block.caption.replace("[", "(").replace("]", ")")
+            lines += [f"![{alt}]({block.path})", "", f"*{block.caption}*", ""]
     return "\n".join(lines)
 
 

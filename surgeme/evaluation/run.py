@@ -54,12 +54,14 @@ class Subject:
 
     @property
     def kind(self) -> str:
+        """``transfer`` when the encoder learned other tasks; empty ``encoder_tasks`` means every task."""
         trained_on = [t for t in self.encoder_tasks.split(",") if t]
-        return "transfer" if self.representation == "learned" and self.task not in trained_on else "in-task"
+        transfer = self.representation == "learned" and trained_on and self.task not in trained_on
+        return "transfer" if transfer else "in-task"
 
     def describe(self) -> str:
         encoder = f"encoder {self.encoder_tasks}" if self.encoder_tasks else "no encoder"
-        return f"{self.task} [{self.representation}, {encoder}, {self.kind}]"
+        return f"{self.task} ({self.representation}, {encoder}, {self.kind})"
 
 
 def representation_of(checkpoint: str) -> str:
