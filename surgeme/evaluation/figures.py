@@ -11,11 +11,10 @@ import warnings
 from pathlib import Path
 
 import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
+from matplotlib.figure import Figure
+from matplotlib.ticker import MaxNLocator
 
 from surgeme.errors import SurgemeError
 from surgeme.evaluation.files import write_atomic
@@ -31,10 +30,10 @@ def label_order(values: np.ndarray | list) -> list[str]:
     return sorted({str(v) for v in values}, key=lambda v: (known.get(v, len(known)), v))
 
 
-def _save(figure: plt.Figure, path: Path) -> Path:
+def _save(figure: Figure, path: Path) -> Path:
+    """PNG through a bare ``Figure`` (Agg canvas): no pyplot state, no global backend switch."""
     buffer = io.BytesIO()
     figure.savefig(buffer, format="png", dpi=110, bbox_inches="tight")
-    plt.close(figure)
     return write_atomic(path, buffer.getvalue())
 
 
@@ -63,18 +62,19 @@ def umap_figure(
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)  # "n_jobs overridden by random_state", small data
         points = reducer.fit_transform(features[chosen])
-    figure, axes = plt.subplots(1, len(colourings), figsize=(5.5 * len(colourings), 4.8), squeeze=False)
+    figure = Figure(figsize=(6.5 * len(colourings), 4.8))
+    axes = figure.subplots(1, len(colourings), squeeze=False)
     for axis, (name, labels) in zip(axes[0], colourings.items(), strict=True):
         labels = np.asarray(labels, dtype=str)[chosen]
         order = label_order(labels)
-        palette = plt.get_cmap("tab20" if len(order) > 10 else "tab10")
+        palette = matplotlib.colormaps["tab20" if len(order) > 10 else "tab10"]
         for i, label in enumerate(order):
             mask = labels == label
             axis.scatter(*points[mask].T, s=6, color=palette(i % palette.N), label=f"{label} ({mask.sum()})")
         axis.set_title(f"coloured by {name}")
         axis.set_xticks([])
         axis.set_yticks([])
-        axis.legend(fontsize=7, markerscale=2, loc="best", frameon=False)
+        axis.legend(fontsize=7, markerscale=2, loc="center left", bbox_to_anchor=(1, 0.5), frameon=False)
     shown = (
         f"{len(chosen)} of {len(features)} windows"
         if len(chosen) < len(features)
@@ -101,14 +101,23 @@ def read_run_metrics(run: Path | str) -> pd.DataFrame:
 
 def loss_curve(metrics: pd.DataFrame, path: Path | str, title: str = "learner loss") -> Path:
     """Training and validation loss against the trivial predictor's validation loss, per epoch."""
-    figure, axis = plt.subplots(figsize=(6, 4))
+    figure = Figure(figsize=(6, 4))
+    axis = figure.subplots()
     axis.plot(metrics["epoch"], metrics["train_loss"], marker="o", ms=3, label="train")
-    axis.plot(metrics["epoch"], metrics["val_loss"], marker="o", ms=3, label="validation")
-    axis.plot(
-        metrics["epoch"], metrics["trivial_val_loss"], ls="--", color="grey", label="trivial (validation)"
-    )
+    if metrics["val_loss"].notna().any():
+        axis.plot(
+            metrics["epoch"], metrics["val_loss"], marker="o", ms=3, label="validation (held-out surgeons)"
+        )
+        axis.plot(
+            metrics["epoch"],
+            metrics["trivial_val_loss"],
+            ls="--",
+            color="grey",
+            label="trivial (training mean)",
+        )
+    axis.xaxis.set_major_locator(MaxNLocator(integer=True))
     axis.set_xlabel("epoch")
-    axis.set_ylabel("MSE")
+    axis.set_ylabel("MSE (standardised kinematics)")
     axis.set_title(title)
     axis.legend(frameon=False)
     return _save(figure, Path(path))

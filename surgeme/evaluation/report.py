@@ -79,6 +79,10 @@ def _paper(value: float | None) -> str:
     return "—" if value is None else f"{value:.3f}"
 
 
+def _number(value: float | None) -> str:
+    return "—" if value is None or not math.isfinite(value) else f"{value:.4f}"
+
+
 def _task(task: str) -> str:
     short = paper.TASK_SHORT.get(task)
     return f"{task} ({short})" if short else task
@@ -214,6 +218,25 @@ def blocks_of(results: dict) -> list[Block]:
     ]
     if results["warnings"]:
         blocks += [Heading("Skipped and warnings"), Table(["Message"], [[w] for w in results["warnings"]])]
+    if results["run"]:
+        epochs = results["run"]["epochs"]
+        blocks += [
+            Heading("Learner run"),
+            Paragraph(
+                f"{results['run']['path']}: mean squared error per epoch; the decoder learns something "
+                "only where the validation loss is below the trivial predictor's."
+            ),
+            Table(
+                ["Epoch", "Train", "Validation", "Trivial (validation)"],
+                [
+                    [
+                        str(e["epoch"]),
+                        *(_number(e[c]) for c in ("train_loss", "val_loss", "trivial_val_loss")),
+                    ]
+                    for e in epochs
+                ],
+            ),
+        ]
     if results["figures"]:
         blocks.append(Heading("Figures"))
         blocks += [Figure(f["path"], f["caption"]) for f in results["figures"]]

@@ -259,7 +259,9 @@ def evaluate(
     out.mkdir(parents=True, exist_ok=True)
     drawn = draw_umaps(subjects, umap, out, seed, notes)
     if run_metrics is not None:
-        figures.loss_curve(run_metrics, out / "figures" / "loss.png", title=f"learner loss ({run})")
+        figures.loss_curve(
+            run_metrics, out / "figures" / "loss.png", title=f"learner loss ({Path(run).name})"
+        )
         drawn.append({"path": "figures/loss.png", "kind": "loss", "caption": "Learner loss per epoch"})
     everything = {
         "surgeme_version": surgeme.__version__,
