@@ -133,6 +133,7 @@ def test_report_has_every_table_the_paper_numbers_and_the_leakage_note(evaluated
     assert "| Suturing (SU) → Knot_Tying (KT) | learned (run@epoch10) | 96 |" in markdown
     assert "| Needle_Passing (NP) | not evaluated |" in markdown
     assert "surgeon identification" in markdown and "LOUO" in markdown
+    assert "| Suturing (SU) | random-encoder | untrained | 96 |" in markdown
     for representation in ("learned (run@epoch10)", "random-encoder", "kinematics"):
         assert f"| Suturing (SU) | {representation} |" in markdown
     html = (out / "report.html").read_text()

@@ -126,8 +126,9 @@ def in_task_table(results: list[dict], target: str, protocols: list[str]) -> Tab
             rows.append([_task(task), "not evaluated", "—", "—", *["—" for _ in protocols], published])
         for key, by_protocol in found:
             cells = [_cell(by_protocol.get(p)) for p in protocols]
+            encoder = "untrained" if key[0] == "random-encoder" else key[1] or "—"
             rows.append(
-                [_task(task), _representation(key), key[1] or "—", _windows(by_protocol), *cells, published]
+                [_task(task), _representation(key), encoder, _windows(by_protocol), *cells, published]
             )
     header = ["Task", "Representation", "Encoder trained on", "Windows"]
     return Table([*header, *(PROTOCOL_HEADERS[p] for p in protocols), "Paper (random)"], rows)

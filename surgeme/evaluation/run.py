@@ -274,7 +274,7 @@ def evaluate(
             "random_test_fraction": 0.25,
             "seed": seed,
             "classifier": BoostedTrees(**params).get_params(),
-            "std": "population standard deviation over folds (ddof=0)",
+            "std": "population std over folds, ddof=0",
         },
         "inputs": inputs,
         "results": results,
