@@ -16,6 +16,7 @@ kinematics file has rows; lead-ins and occasional gaps between segments are alwa
 
 from __future__ import annotations
 
+import multiprocessing
 import re
 import shutil
 from concurrent.futures import ProcessPoolExecutor
@@ -159,7 +160,7 @@ def _write_trial(job: _Job, root: Path) -> TrialRecord:
         extra = -min(SHORT_VIDEO_FRAMES, n_rows // 4)
     n_video = n_rows + extra
     motion = simulate(task, plan, skill, style, max(n_rows, n_video), motion_rng, job.knobs)
-    text = layout.format_kinematics(motion.table[:n_rows])
+    text = layout.format_kinematics(motion.head(n_rows).table())
     layout.write_text(layout.kinematics_path(root, name), "" if job.status == EMPTY else text)
     if job.status == UNANNOTATED:
         return TrialRecord(task, name, surgeon, number, skill, job.status, n_rows)
@@ -269,7 +270,9 @@ def generate(
                 records.append(_write_trial(job, root))
                 bar.update()
         else:
-            with ProcessPoolExecutor(min(workers, len(jobs)), initializer=_init_worker) as pool:
+            # spawn, not fork: a forked child can inherit a lock held by one of OpenCV's threads and hang.
+            context = multiprocessing.get_context("spawn")
+            with ProcessPoolExecutor(min(workers, len(jobs)), context, initializer=_init_worker) as pool:
                 for record in pool.map(_write_trial, jobs, [root] * len(jobs)):
                     records.append(record)
                     bar.update()

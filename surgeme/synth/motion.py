@@ -158,8 +158,8 @@ class Knobs:
     hesitation: float = 1.0
     """Pause rate of the progress within gestures (novices pause most)."""
     adjust: float = 1.0
-    """Size of the small corrective sub-movements off each gesture's path (4 mm working hand, 2.5 mm
-    holding hand, about one per 1.5 s): more blurs the gestures, and also speeds the tips up."""
+    """Size of the small corrective sub-movements off each gesture's path (7 mm working hand, 4.5 mm
+    holding hand, about one per second): more blurs the gestures, and also speeds the tips up."""
 
 
 @dataclass(frozen=True)
@@ -184,7 +184,7 @@ class Style:
 
 _SKILL: dict[str, tuple[float, float, float, float]] = {
     # tremor amplitude (m), pauses per second, overshoot probability, overshoot fraction
-    "N": (5e-5, 0.12, 0.6, 0.3),
+    "N": (5e-5, 0.08, 0.7, 0.4),
     "I": (2e-5, 0.04, 0.25, 0.2),
     "E": (1.2e-5, 0.015, 0.1, 0.12),
 }
@@ -192,15 +192,33 @@ _SKILL: dict[str, tuple[float, float, float, float]] = {
 
 @dataclass(frozen=True)
 class Kinematics:
-    """The motion of a trial, frame by frame: patient-side poses, grippers, and the 76-column table."""
+    """The motion of a trial, frame by frame: patient-side tip poses and gripper angles."""
 
     position: np.ndarray  # (frames, 2, 3) patient-side tips, left and right
     rotation: np.ndarray  # (frames, 2, 3, 3)
     gripper: np.ndarray  # (frames, 2)
-    table: np.ndarray  # (frames, 76), columns as KINEMATICS_COLUMNS
 
     def head(self, n: int) -> Kinematics:
-        return Kinematics(self.position[:n], self.rotation[:n], self.gripper[:n], self.table[:n])
+        return Kinematics(self.position[:n], self.rotation[:n], self.gripper[:n])
+
+    def table(self) -> np.ndarray:
+        """The 76 columns (KINEMATICS_COLUMNS): MTML, MTMR, PSML, PSMR, each position, R row-major, v, ω,
+        gripper. Velocities are central differences of these frames, one-sided at both ends."""
+        pos, rotation, grip = self.position, self.rotation, self.gripper
+        a, b = MASTER_GRIP
+        master = MASTER_ORIGIN + MASTER_SCALE * (pos - REST_POSE)
+        manipulators = {
+            "mtml": (master[:, 0], rotation[:, 0], a * grip[:, 0] + b),
+            "mtmr": (master[:, 1], rotation[:, 1], a * grip[:, 1] + b),
+            "psml": (pos[:, 0], rotation[:, 0], grip[:, 0]),
+            "psmr": (pos[:, 1], rotation[:, 1], grip[:, 1]),
+        }
+        columns = []
+        for name in MANIPULATORS:
+            p, r, g = manipulators[name]
+            velocity = np.gradient(p, 1.0 / FPS, axis=0)
+            columns += [p, r.reshape(len(p), 9), velocity, angular_velocity(r), g[:, None]]
+        return np.concatenate(columns, axis=1)
 
 
 def minimum_jerk(u: np.ndarray) -> np.ndarray:
@@ -227,7 +245,7 @@ def _adjustments(
     knobs: Knobs,
     rng: np.random.Generator,
 ) -> list[tuple[float, np.ndarray]]:
-    """Insert small corrective sub-movements (about one per 1.5 s) off the gesture's path.
+    """Insert small corrective sub-movements (about one per second) off the gesture's path.
 
     Real tips are rarely still: the hand holding tissue adjusts, the working hand corrects. This brings
     the tip speed to the release's median and keeps a hand's motion from being a single smooth stroke.
@@ -332,7 +350,7 @@ def simulate(
                     keys.append((at - 0.3 * (at - (keys[-1][0] if keys else 0.0)), over))
                 keys.append((at, point))
                 previous = point
-            keys = _adjustments(state[0][hand], keys, n, 0.006 if move.path else 0.004, knobs, rng)
+            keys = _adjustments(state[0][hand], keys, n, 0.007 if move.path else 0.0045, knobs, rng)
             pos[frame : frame + n, hand] = _through(state[0][hand], keys, s)
             turns = [(at, np.array(v) + rng.normal(0, 0.1 * knobs.jitter, 3)) for at, v in move.turn]
             turn[frame : frame + n, hand] = _through(state[1][hand], turns, s)
@@ -355,27 +373,4 @@ def simulate(
     workspace = np.array([[cos, -sin, 0.0], [sin, cos, 0.0], [0.0, 0.0, 1.0]])
     pos = pos @ workspace.T + style.offset
     rotation = workspace @ np.stack([_neutral(0), _neutral(1)]) @ _rotvec_to_matrix(turn)
-    return Kinematics(pos, rotation, grip, _table(pos, rotation, grip))
-
-
-def _table(pos: np.ndarray, rotation: np.ndarray, grip: np.ndarray) -> np.ndarray:
-    """The 76 columns: MTML, MTMR, PSML, PSMR, each position, R row-major, v, ω, gripper."""
-    a, b = MASTER_GRIP
-    master = MASTER_ORIGIN + MASTER_SCALE * (pos - REST_POSE)
-    manipulators = {
-        "mtml": (master[:, 0], rotation[:, 0], a * grip[:, 0] + b),
-        "mtmr": (master[:, 1], rotation[:, 1], a * grip[:, 1] + b),
-        "psml": (pos[:, 0], rotation[:, 0], grip[:, 0]),
-        "psmr": (pos[:, 1], rotation[:, 1], grip[:, 1]),
-    }
-    columns = []
-    for name in MANIPULATORS:
-        p, r, g = manipulators[name]
-        columns += [
-            p,
-            r.reshape(len(p), 9),
-            np.gradient(p, 1.0 / FPS, axis=0),
-            angular_velocity(r),
-            g[:, None],
-        ]
-    return np.concatenate(columns, axis=1)
+    return Kinematics(pos, rotation, grip)

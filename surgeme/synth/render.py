@@ -23,10 +23,10 @@ STEREO_BASELINE = 0.02
 CAMERA_HEIGHT = 0.13
 CAMERA_BACK = 0.045
 """The cameras sit this far towards the viewer (−y) from the pad centre, so they look down at a slant."""
-FOCAL = 1.0
-"""Focal length in units of the image width (about 53° horizontal field of view)."""
+FOCAL = 1.2
+"""Focal length in units of the image width (about 45° horizontal field of view)."""
 
-SHAFT_RADIUS = 0.0025
+SHAFT_RADIUS = 0.003
 JAW_LENGTH = 0.009
 MAX_JAW_HALF_ANGLE = 0.35
 """Half-opening of the jaws (rad) at the open gripper angle (motion.OPEN)."""
