@@ -188,9 +188,10 @@ def _ingest_in_worker(job: Job, settings: IngestSettings) -> str | None:
 def _run_jobs(jobs: list[Job], settings: IngestSettings, workers: int) -> dict[str, str]:
     """Ingest the jobs over ``workers`` processes (in this process for one); trial name -> failure.
 
-    Workers are forked where the platform can (Linux): a fork starts at once with every module already
-    imported, where a spawned worker would import the whole package again (seconds each). The pool is
-    filled before any progress bar exists, so no thread of this process is running when it forks.
+    Workers come from a fork server where the platform has one (Linux): it imports the ingest modules
+    once, single-threaded, and forks each worker from that clean state, so workers start at once where
+    spawned ones would each import the whole package again (seconds). Forking this process instead
+    is unsafe: threads of OpenCV, pyarrow or tqdm may hold locks at the fork, and a child then hangs.
     """
     failures: dict[str, str] = {}
     totals = {job.trial.name: job.trial.n_kinematics_rows for job in jobs}
@@ -220,8 +221,11 @@ def _run_jobs(jobs: list[Job], settings: IngestSettings, workers: int) -> dict[s
         overall.close()
         return failures
 
-    method = "fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn"
-    context = multiprocessing.get_context(method)
+    if "forkserver" in multiprocessing.get_all_start_methods():
+        context = multiprocessing.get_context("forkserver")
+        context.set_forkserver_preload(["surgeme.ingest.command"])
+    else:
+        context = multiprocessing.get_context("spawn")
     progress = context.Queue()
     with ProcessPoolExecutor(
         workers, mp_context=context, initializer=_init_worker, initargs=(progress,)
