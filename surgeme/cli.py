@@ -14,6 +14,8 @@ from surgeme.errors import SurgemeError
 
 COMMANDS: dict[str, str] = {
     "synth": "surgeme.synth.command",
+    "ingest": "surgeme.ingest.command",
+    "inspect": "surgeme.ingest.inspect",
     "summary": "surgeme.ingest.summary",
     "train": "surgeme.learners.train_command",
     "embed": "surgeme.learners.embed_command",
