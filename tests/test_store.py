@@ -1,0 +1,143 @@
+"""Store reading, windows, the decoded cache and the window buffer, against the source trials."""
+
+from __future__ import annotations
+
+import shutil
+
+import numpy as np
+import pytest
+import torch
+from tensordict import TensorDict
+
+from surgeme.errors import SurgemeError
+from surgeme.ingest.jigsaws import read_kinematics
+from surgeme.store import (
+    N_FIELDS,
+    WindowSampler,
+    make_buffer,
+    make_windows,
+    open_cache,
+    open_store,
+    to_device,
+    window_frames,
+)
+from surgeme.store.mcap_reader import read_flow
+from surgeme.store.schemas import FLOW_OFFSET, FLOW_SCALE
+
+pytest_plugins = ["tests.test_store_fixtures"]  # the tiny_store and tiny_tree fixtures
+
+
+def test_open_store_tables(tiny_store):
+    store = open_store(tiny_store)
+    assert store.tasks() == ["Knot_Tying", "Suturing"]
+    assert len(store.trials) == 12
+    trial = store.trials.index[0]
+    assert store.kinematics(trial).shape == (store.trials.loc[trial, "n_frames"], 76)
+
+
+def test_segment_windows_are_the_first_50_frames_of_long_segments(tiny_store):
+    store = open_store(tiny_store)
+    windows = make_windows(store, "segment", ["Suturing"])
+    segments = store.segments[(store.segments["task"] == "Suturing") & (store.segments["n_frames"] >= 50)]
+    assert len(windows) == len(segments) > 0
+    got = sorted(zip(windows["trial"], windows["start_frame"], windows["gesture"], strict=True))
+    want = sorted(zip(segments["trial"], segments["start_frame"], segments["gesture"], strict=True))
+    assert got == want
+    assert list(window_frames(10)) == list(range(10, 59, 2))
+
+
+def test_sliding_windows_stay_inside_their_trial_and_take_the_centre_label(tiny_store):
+    store = open_store(tiny_store)
+    windows = make_windows(store, "sliding", ["Suturing"], hop=1)
+    for trial, group in windows.groupby("trial"):
+        n_frames = int(store.trials.loc[trial, "n_frames"])
+        assert group["start_frame"].tolist() == list(range(n_frames - 49))
+        assert (group["start_frame"] + 48 <= n_frames - 2).all()  # the last flow field is frame n - 2
+        segments = store.segments[store.segments["trial"] == trial]
+        for start, gesture in zip(group["start_frame"][::7], group["gesture"][::7], strict=True):
+            centre = start + 24
+            inside = segments[(segments["start_frame"] <= centre) & (segments["end_frame"] >= centre)]
+            assert gesture == (inside["gesture"].iloc[0] if len(inside) else "")
+    assert (make_windows(store, "sliding", ["Suturing"], hop=5)["start_frame"] % 5 == 0).all()
+
+
+def test_windows_centred_outside_every_segment_are_kept_unlabelled(tiny_store):
+    store = open_store(tiny_store)
+    removed = store.segments.iloc[3]
+    store.segments = store.segments.drop(store.segments.index[3])  # its frames now lie in no segment
+    windows = make_windows(store, "sliding", hop=1)
+    centre = windows["start_frame"] + 24
+    inside = (
+        (windows["trial"] == removed["trial"])
+        & (centre >= removed["start_frame"])
+        & (centre <= removed["end_frame"])
+    )
+    assert inside.sum() == removed["n_frames"] and (windows.loc[inside, "gesture"] == "").all()
+
+
+def test_buffer_fields_come_from_the_same_frames_as_the_source(tiny_store, tiny_tree):
+    store = open_store(tiny_store)
+    windows = make_windows(store, "sliding", ["Suturing"], hop=1)
+    last = windows.groupby("trial").tail(1).index[:2].tolist()  # windows ending at the trial's end
+    picked = windows.loc[[0, 37, *last]]
+    buffer = make_buffer(open_cache(store, ["Suturing"], progress=False), picked, batch_size=4, shuffle=False)
+    batch = buffer.sample()
+    assert batch["flow"].shape == (4, N_FIELDS, 2, 120, 160) and batch["flow"].dtype == torch.uint16
+    assert batch["kinematics"].shape == (4, N_FIELDS, 76)
+    flow = to_device(batch, "cpu")["flow"]
+    for i, row in enumerate(picked.itertuples()):
+        text = read_kinematics(tiny_tree / "Suturing" / "kinematics" / "AllGestures" / f"{row.trial}.txt")
+        frames = window_frames(row.start_frame)
+        np.testing.assert_array_equal(batch["kinematics"][i].numpy(), text[frames].astype(np.float32))
+        for j in (0, 11, N_FIELDS - 1):
+            np.testing.assert_array_equal(
+                flow[i, j].numpy(), read_flow(store.path(row.trial), int(frames[j]))
+            )
+
+
+def test_cache_is_reused_until_the_store_changes(tiny_store, tmp_path):
+    copy = tmp_path / "store"
+    shutil.copytree(tiny_store, copy, ignore=shutil.ignore_patterns(".cache"))
+    store = open_store(copy)
+    first = open_cache(store, ["Knot_Tying"], progress=False)
+    (first.root / "marker").touch()
+    again = open_cache(open_store(copy), ["Knot_Tying"], progress=False)
+    assert again.root == first.root and (again.root / "marker").exists()
+
+    trial = store.trials.index[store.trials["task"] == "Knot_Tying"][0]
+    path = store.path(trial)
+    path.write_bytes(path.read_bytes())  # same bytes, new file: the store changed
+    rebuilt = open_cache(open_store(copy), ["Knot_Tying"], progress=False)
+    assert rebuilt.root != first.root and not first.root.exists()
+    assert not any(p.name.startswith(".tmp") for p in (copy / ".cache").iterdir())
+
+
+def test_missing_task_is_a_one_line_error(tiny_store):
+    with pytest.raises(SurgemeError, match="no task Needle_Passing"):
+        make_windows(open_store(tiny_store), tasks=["Needle_Passing"])
+    with pytest.raises(SurgemeError, match="not a surgeme store"):
+        open_store(tiny_store / "Suturing")
+
+
+def test_sampler_order_depends_on_seed_and_epoch_and_ranks_split_it():
+    def epoch_of(rank: int, world: int, epoch: int, seed: int = 0) -> list[int]:
+        sampler = WindowSampler(23, 4, seed=seed, rank=rank, world=world, epoch=epoch)
+        return [int(i) for _ in range(sampler.steps_per_epoch) for i in sampler.sample(None, 4)[0]]
+
+    assert epoch_of(0, 1, 3) == epoch_of(0, 1, 3)
+    assert epoch_of(0, 1, 3) != epoch_of(0, 1, 4) and sorted(epoch_of(0, 1, 4)) == list(range(23))
+    assert epoch_of(0, 1, 3, seed=1) != epoch_of(0, 1, 3)
+    shards = [epoch_of(rank, 3, 2) for rank in range(3)]
+    assert len({len(s) for s in shards}) == 1  # padded: every rank takes the same number of steps
+    assert set().union(*shards) == set(range(23)) and sum(map(len, shards)) == 24
+
+    resumed = WindowSampler(23, 4, seed=0, epoch=3, step=2)
+    assert resumed.sample(None, 4)[0].tolist() == epoch_of(0, 1, 3)[8:12]
+
+
+def test_to_device_dequantises_after_the_move():
+    quantised = torch.tensor([FLOW_OFFSET, FLOW_OFFSET + 64, FLOW_OFFSET - 32], dtype=torch.int32)
+    batch = TensorDict({"flow": quantised.to(torch.uint16), "kinematics": torch.zeros(3)}, [3])
+    moved = to_device(batch, "cpu")
+    assert moved["flow"].dtype == torch.float32
+    assert moved["flow"].tolist() == [0.0, 64 / FLOW_SCALE, -0.5]
