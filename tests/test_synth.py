@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import itertools
 import re
 from pathlib import Path
@@ -10,7 +11,6 @@ import cv2
 import numpy as np
 import pytest
 
-from surgeme.cli import main
 from surgeme.errors import SurgemeError
 from surgeme.ingest.jigsaws import (
     KINEMATICS_COLUMNS,
@@ -21,7 +21,7 @@ from surgeme.ingest.jigsaws import (
     read_kinematics,
     read_transcription,
 )
-from surgeme.synth import SynthReport, generate, layout, render
+from surgeme.synth import SynthReport, command, generate, layout, render
 from surgeme.synth.grammar import plan_trial
 from surgeme.synth.motion import angular_velocity
 
@@ -373,11 +373,24 @@ def test_interrupted_video_leaves_no_file(tmp_path: Path) -> None:
     assert list(path.parent.iterdir()) == []
 
 
-def test_command_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    args = ["synth", str(tmp_path / "cli"), "--tasks", "Suturing", "--surgeons", "E", "--trials", "1"]
-    assert main([*args, "--seconds", "4", "--size", "64x48", "--workers", "2"]) == 0
-    assert "wrote 1 usable trials" in capsys.readouterr().out
-    assert discover(tmp_path / "cli").trials[0].name == "Suturing_E001"
-    assert main([*args, "--tasks", "Surgery"]) == 2
-    assert "unknown task" in capsys.readouterr().err
-    assert main([*args, "--size", "63x48"]) == 2
+def _parse(*argv: str) -> argparse.Namespace:
+    parser = argparse.ArgumentParser()
+    command.configure(parser)
+    return parser.parse_args(argv)
+
+
+def test_command_line_in_parallel_workers(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = str(tmp_path / "cli")
+    args = _parse(out, "--tasks", "Suturing", "--surgeons", "E,F", "--trials", "1", "--seconds", "4")
+    assert args.size == (640, 480) and args.workers == 1 and args.quirks == "auto"
+    args = _parse(out, "--tasks", "Suturing", "--surgeons", "E,F", "--trials", "1", "--seconds", "4",
+                  "--size", "64x48", "--workers", "2")  # fmt: skip
+    assert command.run(args) == 0
+    assert "wrote 2 usable trials" in capsys.readouterr().out
+    assert [t.name for t in discover(out).trials] == ["Suturing_E001", "Suturing_F001"]
+    with pytest.raises(SurgemeError, match="unknown task"):
+        command.run(_parse(out, "--tasks", "Surgery"))
+    with pytest.raises(SurgemeError, match="divisible by 4"):
+        command.run(_parse(out, "--size", "63x48"))
+    with pytest.raises(SystemExit):
+        _parse(out, "--size", "big")

@@ -148,67 +148,74 @@ def background(task: str, camera: Camera, seed: int) -> np.ndarray:
 
 
 _SHIFT = 4  # fixed-point bits for sub-pixel, anti-aliased drawing
+Colour = tuple[int, int, int]
 
 
-def _quad(
-    image: np.ndarray, a: np.ndarray, b: np.ndarray, ra: float, rb: float, colour, offset: float = 0.0
-) -> None:
-    """Fill the quadrilateral around segment a-b (pixels) with half-widths ra at a and rb at b."""
+def _quads(a: np.ndarray, b: np.ndarray, ra: np.ndarray, rb: np.ndarray, offset: float = 0.0) -> np.ndarray:
+    """Fixed-point corners (frames, 4, 2) of the quadrilaterals around segments a-b (pixels, (frames, 2)),
+    half-widths ra at a and rb at b, shifted sideways by ``offset`` half-widths."""
     d = b - a
-    n = np.array([-d[1], d[0]]) / max(float(np.hypot(*d)), 1e-9)
-    corners = np.array(
-        [
-            a + n * ra * (offset + 1),
-            b + n * rb * (offset + 1),
-            b + n * rb * (offset - 1),
-            a + n * ra * (offset - 1),
-        ]
+    n = np.stack([-d[:, 1], d[:, 0]], axis=1) / np.maximum(np.hypot(d[:, 0], d[:, 1]), 1e-9)[:, None]
+    wa, wb = n * ra[:, None], n * rb[:, None]
+    corners = np.stack(
+        [a + wa * (offset + 1), b + wb * (offset + 1), b + wb * (offset - 1), a + wa * (offset - 1)], 1
     )
-    cv2.fillConvexPoly(image, np.round(corners * (1 << _SHIFT)).astype(np.int32), colour, cv2.LINE_AA, _SHIFT)
+    return np.round(corners * (1 << _SHIFT)).astype(np.int32)
 
 
-def _draw_tool(
-    image: np.ndarray, camera: Camera, hand: int, tip: np.ndarray, rotation: np.ndarray, grip: float
-) -> None:
-    f = camera.K[0, 0]
+def _tool(
+    kinematics: Kinematics, camera: Camera, hand: int
+) -> tuple[list[tuple[np.ndarray, Colour]], np.ndarray]:
+    """One instrument over all frames: its polygons in drawing order, then its clevis (x, y, radius)."""
+    tip = kinematics.position[:, hand]
+    rotation = kinematics.rotation[:, hand]
     axis = RCM[hand] - tip
-    axis /= np.linalg.norm(axis)
+    axis /= np.linalg.norm(axis, axis=1, keepdims=True)
     # Shaft up to where it has surely left the image, but not so close to the camera that it degenerates.
-    length = 0.12
-    while camera.to_camera(tip + length * axis)[2] < 0.03 and length > 0.02:
-        length *= 0.8
-    points = np.array([tip, tip + 0.004 * axis, tip + 0.015 * axis, tip + 0.02 * axis, tip + length * axis])
+    length = np.full(len(tip), 0.12)
+    for _ in range(10):
+        length = np.where(camera.to_camera(tip + length[:, None] * axis)[:, 2] < 0.03, 0.8 * length, length)
+    along = np.stack([np.zeros_like(length), np.full_like(length, 0.004), np.full_like(length, 0.015),
+                      np.full_like(length, 0.02), length], axis=1)  # fmt: skip
+    points = tip[:, None] + along[..., None] * axis[:, None]
     pixels = camera.project(points)
-    radius = f * SHAFT_RADIUS / camera.to_camera(points)[:, 2]
-    _quad(image, pixels[1], pixels[4], radius[1], radius[4], _SHAFT)
-    _quad(image, pixels[2], pixels[3], radius[2], radius[3], _BAND)
-    _quad(image, pixels[1], pixels[4], 0.18 * radius[1], 0.18 * radius[4], _HIGHLIGHT, offset=2.5)
-    half = MAX_JAW_HALF_ANGLE * float(np.clip((grip - GRIP_CLOSED) / (OPEN - GRIP_CLOSED), 0.0, 1.0))
-    for sign in (1.0, -1.0):
-        direction = np.cos(half) * rotation[:, 2] + sign * np.sin(half) * rotation[:, 1]
-        end = camera.project(tip + JAW_LENGTH * direction)
-        jaw = f * 0.0008 / camera.to_camera(tip)[2]
-        _quad(image, pixels[0], end, jaw, 0.6 * jaw, _JAW)
-    _quad(image, pixels[0], pixels[1], 0.85 * radius[0], 0.85 * radius[1], _WRIST)
-    centre = np.round(pixels[0] * (1 << _SHIFT)).astype(np.int32)
-    cv2.circle(
-        image,
-        tuple(int(c) for c in centre),
-        int(0.7 * radius[0] * (1 << _SHIFT)),
-        _WRIST,
-        -1,
-        cv2.LINE_AA,
-        _SHIFT,
+    f = camera.K[0, 0]
+    radius = f * SHAFT_RADIUS / camera.to_camera(points)[..., 2]
+    half = MAX_JAW_HALF_ANGLE * np.clip(
+        (kinematics.gripper[:, hand] - GRIP_CLOSED) / (OPEN - GRIP_CLOSED), 0, 1
     )
+    jaw = 0.8 / 3 * radius[:, 0]  # 0.8 mm jaws
+    shapes = [
+        (_quads(pixels[:, 1], pixels[:, 4], radius[:, 1], radius[:, 4]), _SHAFT),
+        (_quads(pixels[:, 2], pixels[:, 3], radius[:, 2], radius[:, 3]), _BAND),
+        (
+            _quads(pixels[:, 1], pixels[:, 4], 0.18 * radius[:, 1], 0.18 * radius[:, 4], offset=2.5),
+            _HIGHLIGHT,
+        ),
+    ]
+    for sign in (1.0, -1.0):
+        direction = (
+            np.cos(half)[:, None] * rotation[:, :, 2] + sign * np.sin(half)[:, None] * rotation[:, :, 1]
+        )
+        end = camera.project(tip + JAW_LENGTH * direction)
+        shapes.append((_quads(pixels[:, 0], end, jaw, 0.6 * jaw), _JAW))
+    shapes.append((_quads(pixels[:, 0], pixels[:, 1], 0.85 * radius[:, 0], 0.85 * radius[:, 1]), _WRIST))
+    clevis = np.round(np.column_stack([pixels[:, 0], 0.7 * radius[:, 0]]) * (1 << _SHIFT)).astype(np.int32)
+    return shapes, clevis
 
 
 def frames(kinematics: Kinematics, camera: Camera, scene: np.ndarray) -> Iterator[np.ndarray]:
-    """One BGR frame per kinematics frame: the still scene with both instruments drawn, farther one first."""
-    for position, rotation, grip in zip(
-        kinematics.position, kinematics.rotation, kinematics.gripper, strict=True
-    ):
+    """One BGR frame per kinematics frame: the still scene with both instruments drawn, farther one first.
+
+    The geometry of every frame is computed at once; the loop only fills polygons."""
+    tools = [_tool(kinematics, camera, hand) for hand in (0, 1)]
+    depth = camera.to_camera(kinematics.position)[..., 2]
+    for i in range(len(kinematics.position)):
         image = scene.copy()
-        depths = camera.to_camera(position)[:, 2]
-        for hand in np.argsort(-depths):
-            _draw_tool(image, camera, int(hand), position[hand], rotation[hand], float(grip[hand]))
+        for hand in np.argsort(-depth[i]):
+            shapes, clevis = tools[hand]
+            for corners, colour in shapes:
+                cv2.fillConvexPoly(image, corners[i], colour, cv2.LINE_AA, _SHIFT)
+            x, y, r = (int(v) for v in clevis[i])
+            cv2.circle(image, (x, y), r, _WRIST, -1, cv2.LINE_AA, _SHIFT)
         yield image
