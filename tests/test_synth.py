@@ -327,6 +327,8 @@ def test_quirks_in_a_large_set_are_what_the_reader_reports(quirky: SynthReport) 
             extra = int(capture.get(cv2.CAP_PROP_FRAME_COUNT)) - record.n_kinematics_rows
             assert extra < -50 if record.name in quirky.short_video else 2 <= extra <= 17
     assert set(tree.folds["Needle_Passing"]["louo"]) == set(quirky.usable)
+    grs = {skill: [t.meta.grs_total for t in tree.trials if t.skill == skill] for skill in "NIE"}
+    assert np.mean(grs["E"]) > np.mean(grs["I"]) > np.mean(grs["N"])  # GRS follows skill
 
 
 def test_kinematics_tell_gestures_apart_across_surgeons(quirky: SynthReport) -> None:

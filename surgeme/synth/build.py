@@ -67,7 +67,11 @@ class TrialRecord:
 
 @dataclass(frozen=True)
 class SynthReport:
+    """What ``generate`` wrote: one record per requested trial, with the quirks it was given."""
+
     root: Path
+    size: tuple[int, int]
+    """The requested video size (half-size trials have half of it)."""
     trials: tuple[TrialRecord, ...] = field(default=())
 
     def _names(self, status: str) -> tuple[str, ...]:
@@ -92,8 +96,7 @@ class SynthReport:
     @property
     def half_size(self) -> tuple[str, ...]:
         """Trials with video at half the requested size."""
-        full = max((t.size for t in self.trials if t.size), default=None)
-        return tuple(t.name for t in self.trials if t.size and t.size != full)
+        return tuple(t.name for t in self.trials if t.size and t.size != self.size)
 
     @property
     def short_video(self) -> tuple[str, ...]:
@@ -118,7 +121,12 @@ def _rng(seed: int, *key: int) -> np.random.Generator:
     return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=key))
 
 
-def _quirk_plan(task: str, slots: list[tuple[str, int]], seed: int, size: tuple[int, int], on: bool):
+_Slot = tuple[str, int]  # surgeon, trial number
+
+
+def _quirk_plan(
+    task: str, slots: list[_Slot], seed: int, size: tuple[int, int], on: bool
+) -> dict[_Slot, tuple[str, tuple[int, int], bool]]:
     """Per slot: (status, video size, short video). Draws from (seed, task) over the requested slots."""
     plan = {slot: (USABLE, size, False) for slot in slots}
     if not on:
@@ -212,7 +220,14 @@ def _remove_stale(root: Path, tasks: tuple[str, ...], keep: set[str]) -> None:
                     path.unlink()
 
 
-def _validate(tasks, surgeons, trials: int, seconds: float, size: tuple[int, int], workers: int) -> None:
+def _validate(
+    tasks: tuple[str, ...],
+    surgeons: tuple[str, ...],
+    trials: int,
+    seconds: float,
+    size: tuple[int, int],
+    workers: int,
+) -> None:
     for task in tasks:
         if task not in TASKS:
             raise SurgemeError(f"unknown task {task!r} (expected some of {','.join(TASKS)})")
@@ -250,7 +265,14 @@ def generate(
     knobs: Knobs = DEFAULT_KNOBS,
     progress: bool = True,
 ) -> SynthReport:
-    """Write a synthetic JIGSAWS tree at ``out`` (see the module docstring for seeding and quirks)."""
+    """Write a synthetic JIGSAWS tree at ``out`` (see the module docstring for seeding and quirks).
+
+    ``trials`` per surgeon (numbered 001..), ``seconds`` the nominal trial length (novices take about a
+    third longer; when the shortest grammatical trial is longer, segments shrink to no less than 50
+    frames), ``size`` the video (width, height), ``workers`` parallel processes, ``quirks`` None (auto),
+    True or False, ``knobs`` how hard the gestures are to tell apart. ``out`` must be empty, new, or an
+    earlier output of this function, which is then overwritten. Raises SurgemeError for bad arguments.
+    """
     tasks, surgeons = tuple(dict.fromkeys(tasks)), tuple(dict.fromkeys(surgeons))
     _validate(tasks, surgeons, trials, seconds, size, workers)
     root = Path(out)
@@ -285,4 +307,4 @@ def generate(
         layout.write_text(root / task / "readme.txt", layout.readme_text(task))
         usable = {r.name: list(r.transcription) for r in mine if r.status == USABLE}
         layout.write_experimental_setup(root, task, usable)
-    return SynthReport(root, tuple(records))
+    return SynthReport(root, size, tuple(records))
