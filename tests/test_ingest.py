@@ -94,14 +94,16 @@ def test_every_topic_decodes_with_frame_times(store: Path, tree) -> None:
         == min(info.n_video_frames, info.n_kinematics_rows)
         == min(info.n_video_frames, trial.n_kinematics_rows)
     )
+    every = info.flow_preview["every"]
     expected = {topic: n for topic in TOPICS} | {
         "/camera/left/flow": n - 1,
-        "/camera/left/flow_preview": n - 1,
+        "/camera/left/flow_preview": -(-(n - 1) // every),
     }
     assert {topic: len(m) for topic, m in messages.items()} == expected
     for topic, items in messages.items():
-        for frame, (log_time, proto) in enumerate(items):
-            assert log_time == frame_time_ns(frame, info.fps)
+        step = every if topic == "/camera/left/flow_preview" else 1
+        for index, (log_time, proto) in enumerate(items):
+            assert log_time == frame_time_ns(index * step, info.fps)
             stamp = proto.transforms[0].timestamp if topic == "/tf" else proto.timestamp
             assert stamp.ToNanoseconds() == log_time
     image = cv2.imdecode(np.frombuffer(messages["/camera/left/image"][0][1].data, np.uint8), cv2.IMREAD_COLOR)

@@ -79,8 +79,9 @@ class IngestSettings:
     jpeg_quality: int = 90
     preview_step: int = 2
     """The flow preview is drawn from every ``preview_step``-th pixel in each direction (2 = half size)."""
-    preview_every: int = 1
-    """One preview per ``preview_every`` flow fields."""
+    preview_every: int = 2
+    """One preview per ``preview_every`` flow fields (15 previews/s at 30 fps): the preview is for people,
+    and drawing every field at 320x240 would cost a few percent of the Farneback time per frame."""
 
     def algorithm(self) -> FlowAlgorithm:
         return make_flow(self.flow, self.dis_preset)
