@@ -13,7 +13,7 @@ import pytest
 
 from surgeme import cli
 from surgeme.errors import SurgemeError
-from surgeme.evaluation import command, paper
+from surgeme.evaluation import paper
 from surgeme.evaluation.baselines import kinematics_table, window_features
 from surgeme.evaluation.run import evaluate
 from surgeme.ingest import command as ingest_command
@@ -176,21 +176,21 @@ def test_bad_inputs_are_one_line_errors(tmp_path):
         evaluate([table], tmp_path / "out", run=tmp_path / "no-run")
 
 
-def run_cli(argv: list[str]) -> int:
-    parser = argparse.ArgumentParser()
-    command.configure(parser)
-    return command.run(parser.parse_args(argv))
-
-
 def test_cli_end_to_end(tmp_path, capsys):
     table = fabricate(tmp_path / "learned.parquet", tasks=("Suturing",))
     out = tmp_path / "out"
-    assert (
-        run_cli(
-            [str(table), str(out), "--protocols", "random,louo", "--targets", "gesture", "--umap", "none"]
-        )
-        == 0
-    )
+    argv = [
+        "evaluate",
+        str(table),
+        str(out),
+        "--protocols",
+        "random,louo",
+        "--targets",
+        "gesture",
+        "--umap",
+        "none",
+    ]
+    assert cli.main(argv) == 0
     assert {p.name for p in out.iterdir()} >= {"report.md", "report.html", "results.json"}
     results = json.loads((out / "results.json").read_text())
     assert {r["protocol"] for r in results["results"]} == {"random", "louo"}
@@ -198,8 +198,6 @@ def test_cli_end_to_end(tmp_path, capsys):
 
 
 def test_cli_reports_a_bad_table_in_one_line(tmp_path, capsys):
-    if "evaluate" not in cli.COMMANDS:
-        pytest.skip("surgeme evaluate is not wired into the CLI")
     (tmp_path / "bad.parquet").write_text("not parquet")
     assert cli.main(["evaluate", str(tmp_path / "bad.parquet"), str(tmp_path / "out")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
