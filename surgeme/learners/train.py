@@ -118,11 +118,12 @@ def train(
     settings = dataclasses.replace(settings, tasks=tuple(store.select_tasks(settings.tasks)))
     state = _previous_state(run, settings, resume)
     process = distributed.start()
+    was_deterministic = torch.are_deterministic_algorithms_enabled()
     try:
-        if settings.deterministic:
-            torch.use_deterministic_algorithms(True, warn_only=True)
+        torch.use_deterministic_algorithms(settings.deterministic or was_deterministic, warn_only=True)
         return _train(store, run, settings, state, process, progress, stop_after_steps, rank_digests)
     finally:
+        torch.use_deterministic_algorithms(was_deterministic)
         distributed.stop(process)
 
 

@@ -1,0 +1,153 @@
+"""The learner: model sizes, flow resizing, learning, exact resume, DDP, and one-line errors."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pandas as pd
+import pytest
+import torch
+
+from surgeme.cli import main
+from surgeme.learners.checkpoint import CHECKPOINT, load_checkpoint
+from surgeme.learners.inputs import resize_flow
+from surgeme.learners.model import FlowToKinematics
+from surgeme.learners.settings import TrainSettings
+from surgeme.learners.train import StepLimitReached, train
+
+pytest_plugins = ["tests.test_store_fixtures"]  # the tiny_store fixture
+
+TINY = TrainSettings(
+    tasks=("Suturing",),
+    size="32x24",
+    epochs=2,
+    batch_size=8,
+    embedding_dim=16,
+    policy="segment",
+    deterministic=True,
+)
+
+
+@pytest.mark.parametrize(
+    ("cameras", "size"), [(1, (240, 320)), (1, (60, 80)), (1, (48, 64)), (2, (24, 32)), (1, (8, 8))]
+)
+def test_model_works_at_any_input_size(cameras, size):
+    model = FlowToKinematics(cameras, size, embedding_dim=8, n_targets=76, decoder_hidden=16)
+    flow = torch.zeros(2, 25, 2 * cameras, *size)
+    assert model.embed(flow).shape == (2, 8)
+    assert model(flow).shape == (2, 25, 76)
+
+
+def test_resize_scales_vectors_with_the_image():
+    flow = torch.empty(1, 25, 4, 120, 160)
+    flow[:, :, 0::2], flow[:, :, 1::2] = 4.0, 2.0  # u = 4 px, v = 2 px, both cameras
+    small = resize_flow(flow, (30, 80))
+    assert small.shape == (1, 25, 4, 30, 80)
+    assert torch.allclose(small[:, :, 0::2], torch.tensor(2.0)) and torch.allclose(
+        small[:, :, 1::2], torch.tensor(0.5)
+    )
+
+
+def test_training_brings_validation_loss_below_the_trivial_predictor(tiny_store, tmp_path):
+    """Held-out surgeon (one of B, C, D, chosen from the seed); the 14 motion columns, which flow sees."""
+    settings = TrainSettings(
+        tasks=("Suturing",),
+        size="64x48",
+        epochs=6,
+        batch_size=16,
+        embedding_dim=32,
+        policy="sliding",
+        hop=5,
+        targets="motion",
+    )
+    metrics = train(tiny_store, tmp_path / "run", settings, progress=False)
+    final = metrics.iloc[-1]
+    assert final["val_loss"] < 0.85 * final["trivial_val_loss"], metrics.to_string()
+    written = pd.read_csv(tmp_path / "run" / "metrics.csv")
+    assert list(written.columns[:4]) == ["epoch", "train_loss", "val_loss", "trivial_val_loss"]
+    assert {"seconds", "samples_per_second", "data_wait_share"} <= set(written.columns)
+    assert len(written) == 6 and (tmp_path / "run" / "loss.png").stat().st_size > 0
+    assert (tmp_path / "run" / "settings.json").exists()
+
+
+def _weights(run: Path) -> dict[str, torch.Tensor]:
+    return load_checkpoint(run / CHECKPOINT)["model"]
+
+
+def test_a_killed_run_resumes_to_the_same_weights(tiny_store, tmp_path):
+    settings = TrainSettings(**{**TINY.to_json(), "checkpoint_every": 1})
+    full = train(tiny_store, tmp_path / "full", settings, progress=False)
+    with pytest.raises(StepLimitReached):
+        train(tiny_store, tmp_path / "killed", settings, progress=False, stop_after_steps=5)
+    state = load_checkpoint(tmp_path / "killed" / CHECKPOINT)
+    assert state["epoch"] == 1 and state["step"] > 0  # killed part-way through the second epoch
+    resumed = train(tiny_store, tmp_path / "killed", settings, resume=True, progress=False)
+    ours, theirs = _weights(tmp_path / "full"), _weights(tmp_path / "killed")
+    assert all(torch.equal(ours[k], theirs[k]) for k in ours)
+    pd.testing.assert_frame_equal(
+        full[["epoch", "train_loss", "val_loss"]], resumed[["epoch", "train_loss", "val_loss"]]
+    )
+
+
+def test_two_torchrun_ranks_keep_identical_weights(tiny_store, tmp_path):
+    run = tmp_path / "ddp"
+    command = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc-per-node", "2"]
+    command += [
+        "-m",
+        "surgeme.cli",
+        "train",
+        str(tiny_store),
+        str(run),
+        "--tasks",
+        "Suturing",
+        "--size",
+        "32x24",
+    ]
+    command += [
+        "--epochs",
+        "1",
+        "--batch-size",
+        "4",
+        "--embedding-dim",
+        "8",
+        "--no-progress",
+        "--rank-digests",
+    ]
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    result = subprocess.run(command, capture_output=True, text=True, env=env, timeout=300)
+    assert result.returncode == 0, result.stderr[-3000:]
+    digests = [(run / f"weights-rank{r}.sha256").read_text() for r in (0, 1)]
+    assert digests[0] == digests[1]
+    assert len(pd.read_csv(run / "metrics.csv")) == 1
+    start = FlowToKinematics(1, (24, 32), 8, 76).state_dict()
+    assert not all(torch.equal(start[k], v) for k, v in _weights(run).items())  # it did train
+
+
+def _error(capsys, argv: list[str]) -> str:
+    assert main(argv) == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1, lines
+    return lines[0]
+
+
+def test_bad_inputs_give_one_line_errors_and_overwrite_nothing(tiny_store, tmp_path, capsys):
+    run = tmp_path / "run"
+    base = ["train", str(tiny_store), str(run), "--tasks", "Suturing", "--size", "32x24", "--epochs", "1"]
+    base += ["--batch-size", "8", "--embedding-dim", "8", "--no-progress"]
+    assert "no task Needle_Passing" in _error(capsys, [*base, "--tasks", "Needle_Passing"])
+    assert "not WIDTHxHEIGHT" in _error(capsys, [*base, "--size", "32by24"])
+    assert "larger than the store" in _error(capsys, [*base, "--size", "320x240"])
+    assert not run.exists()
+
+    assert main(base) == 0
+    before = (run / CHECKPOINT).read_bytes()
+    assert "already holds a run" in _error(capsys, base)
+    assert "other settings (embedding_dim)" in _error(capsys, [*base, "--embedding-dim", "16", "--resume"])
+    assert (run / CHECKPOINT).read_bytes() == before
+
+    (run / CHECKPOINT).write_bytes(before[: len(before) // 2])
+    assert "not a readable checkpoint" in _error(capsys, [*base, "--resume"])
+    assert (run / CHECKPOINT).read_bytes() == before[: len(before) // 2]
