@@ -20,6 +20,7 @@ COMMANDS: dict[str, str] = {
     "train": "surgeme.learners.train_command",
     "embed": "surgeme.learners.embed_command",
     "evaluate": "surgeme.evaluation.command",
+    "demo": "surgeme.demo",
 }
 
 

@@ -43,6 +43,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
         "--umap", choices=UMAP_MODES, default="learned", help="which representations get UMAP pictures"
     )
     parser.add_argument("--seed", type=int, default=0, help="seed of the random splits, XGBoost and UMAP")
+    parser.add_argument("--trees", type=int, default=100, help="boosting rounds of each XGBoost classifier")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -56,6 +57,7 @@ def run(args: argparse.Namespace) -> int:
         run=args.run,
         umap=args.umap,
         seed=args.seed,
+        classifier={"n_estimators": args.trees},
     )
     ok = sum(r["status"] == "ok" for r in results["results"])
     print(f"{ok} of {len(results['results'])} results; report in {args.out / 'report.md'}")
