@@ -65,6 +65,7 @@ def embed(
         pad=False,
         stop_epoch=1,
         pin_memory=device.type == "cuda",
+        reuse=True,
     )
     parts = []
     with torch.no_grad():

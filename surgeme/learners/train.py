@@ -119,6 +119,9 @@ def train(
     state = _previous_state(run, settings, resume)
     process = distributed.start()
     was_deterministic = torch.are_deterministic_algorithms_enabled()
+    # Adam's second moments of tiny gradients turn subnormal, and subnormal arithmetic made CPU steps
+    # ten times slower; flushing them to zero changes nothing that matters here.
+    torch.set_flush_denormal(True)
     try:
         torch.use_deterministic_algorithms(settings.deterministic or was_deterministic, warn_only=True)
         return _train(store, run, settings, state, process, progress, stop_after_steps, rank_digests)
@@ -225,6 +228,7 @@ def _train(
         step=step,
         stop_epoch=settings.epochs,
         pin_memory=device.type == "cuda",
+        reuse=True,
     )
     steps_per_epoch = buffer.sampler.steps_per_epoch
     steps_taken = 0
@@ -336,6 +340,7 @@ def evaluate(
         world=process.world,
         stop_epoch=1,
         pin_memory=process.device.type == "cuda",
+        reuse=True,
     )
     size = parse_size(settings.size)
     errors = trivial = count = 0.0

@@ -5,8 +5,8 @@ other frame, and SliceSampler has no stride (it would need each trial stored twi
 trajectories, doubling the cache); it also draws arbitrary starts with replacement, whereas the ``segment``
 policy allows only segment starts, an epoch must visit each window once, distributed ranks must read
 disjoint shares, and an exact resume needs the order to be a pure function of (seed, epoch). So the
-storage (``WindowStorage``) maps window rows to cache rows and gathers the 25 strided fields with one
-``index_select`` straight from the memory map, and the sampler (``WindowSampler``) walks a seeded
+storage (``WindowStorage``) maps window rows to cache rows and copies each window's 25 strided fields
+straight from the memory map, and the sampler (``WindowSampler``) walks a seeded
 per-epoch permutation, split between ranks like ``DistributedSampler``.
 
 Batches are TensorDicts with ``flow`` (B, 25, 2 or 4, H, W) uint16 (still quantised), ``kinematics``
@@ -30,49 +30,64 @@ from torchrl.data.replay_buffers.storages import Storage
 
 from surgeme.store.cache import TrialCache
 from surgeme.store.schemas import FLOW_OFFSET, FLOW_SCALE, UNLABELLED
-from surgeme.store.windows import N_FIELDS, OFFSETS
+from surgeme.store.windows import N_FIELDS, OFFSETS, STRIDE, WINDOW_FRAMES
 
 
 class WindowStorage(Storage):
     """Read-only storage whose items are the windows of ``windows``, gathered from ``cache``."""
 
-    def __init__(self, cache: TrialCache, windows: pd.DataFrame, *, pin_memory: bool = False) -> None:
+    def __init__(
+        self, cache: TrialCache, windows: pd.DataFrame, *, pin_memory: bool = False, slots: int = 0
+    ) -> None:
         super().__init__(max_size=len(windows))
         self.cache = cache
         self.windows = windows.reset_index(drop=True)
         flow_start, kinematics_start = cache.offsets(self.windows)
-        self.flow_start = torch.from_numpy(flow_start)
-        self.kinematics_start = torch.from_numpy(kinematics_start)
+        self.flow_start = flow_start
+        self.kinematics_start = kinematics_start
         self.trials = sorted(self.windows["trial"].unique())
         self.gestures = sorted(g for g in self.windows["gesture"].unique() if g != UNLABELLED)
         self.trial_code = torch.tensor(self.windows["trial"].map(self.trials.index).to_numpy(np.int64))
         lookup = {g: i for i, g in enumerate(self.gestures)} | {UNLABELLED: -1}
         self.gesture_code = torch.tensor(self.windows["gesture"].map(lookup).to_numpy(np.int64))
         self.pin_memory = pin_memory
-        self._offsets = torch.from_numpy(OFFSETS.astype(np.int64))
+        self.slots: list[torch.Tensor | None] = [None] * slots
+        self._next_slot = 0
+        self._flow = cache.data["flow"].numpy()
+        self._kinematics = cache.data["kinematics"].numpy()
+
+    def _flow_output(self, n: int) -> torch.Tensor:
+        """Where a batch's flow goes: a fresh tensor, or the next of the reused slots."""
+        shape = (n, N_FIELDS, *self._flow.shape[1:])
+        if not self.slots:
+            return torch.empty(shape, dtype=torch.uint16, pin_memory=self.pin_memory)
+        index = self._next_slot % len(self.slots)
+        self._next_slot += 1
+        slot = self.slots[index]
+        if slot is None or slot.shape[0] < n:
+            slot = self.slots[index] = torch.empty(shape, dtype=torch.uint16, pin_memory=self.pin_memory)
+        return slot[:n]
 
     def get(self, index: Any) -> TensorDict:
         index = torch.as_tensor(index, dtype=torch.int64).reshape(-1)
-        flow = self.cache.data["flow"]
-        kinematics = self.cache.data["kinematics"]
-        rows = (self.flow_start[index, None] + self._offsets).reshape(-1)
-        krows = (self.kinematics_start[index, None] + self._offsets).reshape(-1)
-        n = len(index)
-        flow_out = torch.empty((n * N_FIELDS, *flow.shape[1:]), dtype=flow.dtype, pin_memory=self.pin_memory)
-        kin_out = torch.empty(
-            (n * N_FIELDS, kinematics.shape[1]), dtype=torch.float32, pin_memory=self.pin_memory
-        )
-        torch.index_select(flow, 0, rows, out=flow_out)
-        torch.index_select(kinematics, 0, krows, out=kin_out)
+        rows = index.numpy()
+        flow = self._flow_output(len(rows))
+        target = flow.numpy()
+        # One strided slice per window, copied by numpy (which releases the GIL, so the prefetch thread
+        # runs beside the learner): several times faster than torch's uint16 index_select here.
+        for i, start in enumerate(self.flow_start[rows]):
+            np.copyto(target[i], self._flow[start : start + WINDOW_FRAMES - 1 : STRIDE])
+        kinematics = self._kinematics[(self.kinematics_start[rows, None] + OFFSETS).reshape(-1)]
+        kinematics = torch.from_numpy(kinematics).view(len(rows), N_FIELDS, -1)
         return TensorDict(
             {
-                "flow": flow_out.view(n, N_FIELDS, *flow.shape[1:]),
-                "kinematics": kin_out.view(n, N_FIELDS, -1),
+                "flow": flow,
+                "kinematics": kinematics.pin_memory() if self.pin_memory else kinematics,
                 "window": index,
                 "trial": self.trial_code[index],
                 "gesture": self.gesture_code[index],
             },
-            batch_size=[n],
+            batch_size=[len(rows)],
         )
 
     def set(self, cursor: int, data: Any, *, set_cursor: bool = True):
@@ -192,11 +207,15 @@ def make_buffer(
     stop_epoch: int | None = None,
     prefetch: bool = True,
     pin_memory: bool = False,
+    reuse: bool = False,
 ) -> ReplayBuffer:
     """A replay buffer yielding this rank's window batches from (``epoch``, ``step``) on.
 
     With ``prefetch`` the next batch is gathered in a background thread while the learner steps. Only one
     batch ahead: TorchRL runs prefetch jobs in a thread pool, and more than one worker could swap batches.
+    With ``reuse`` the flow of every batch is written into one of three preallocated slots in turn (no
+    fresh pages to fault in per batch; on the CPU that doubles throughput): a batch then stays valid only
+    until the second ``sample()`` after it, which suits a loop that consumes each batch at once.
     """
     sampler = WindowSampler(
         len(windows),
@@ -211,7 +230,7 @@ def make_buffer(
         stop_epoch=stop_epoch,
     )
     return ReplayBuffer(
-        storage=WindowStorage(cache, windows, pin_memory=pin_memory),
+        storage=WindowStorage(cache, windows, pin_memory=pin_memory, slots=3 if reuse else 0),
         sampler=sampler,
         batch_size=batch_size,
         collate_fn=_identity,
@@ -221,7 +240,7 @@ def make_buffer(
 
 def dequantise(flow: torch.Tensor) -> torch.Tensor:
     """Quantised uint16 flow -> float32 pixels. Call it after moving the batch to its device."""
-    return (flow.to(torch.float32) - FLOW_OFFSET) / FLOW_SCALE
+    return flow.to(torch.float32).sub_(FLOW_OFFSET).mul_(1 / FLOW_SCALE)  # 1/64: exact
 
 
 def to_device(batch: TensorDict, device: torch.device | str) -> TensorDict:
