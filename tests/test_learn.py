@@ -13,12 +13,13 @@ import torch
 
 from surgeme.cli import main
 from surgeme.learners.checkpoint import CHECKPOINT, load_checkpoint
+from surgeme.learners.embed import embed
 from surgeme.learners.inputs import resize_flow
 from surgeme.learners.model import FlowToKinematics
 from surgeme.learners.settings import TrainSettings
 from surgeme.learners.train import StepLimitReached, train
 
-pytest_plugins = ["tests.test_store_fixtures"]  # the tiny_store fixture
+pytest_plugins = ["tests.test_store_fixtures"]  # the tiny_store and stereo_store fixtures
 
 TINY = TrainSettings(
     tasks=("Suturing",),
@@ -151,3 +152,16 @@ def test_bad_inputs_give_one_line_errors_and_overwrite_nothing(tiny_store, tmp_p
     (run / CHECKPOINT).write_bytes(before[: len(before) // 2])
     assert "not a readable checkpoint" in _error(capsys, [*base, "--resume"])
     assert (run / CHECKPOINT).read_bytes() == before[: len(before) // 2]
+
+
+def test_both_cameras_train_and_embed_without_validation(stereo_store, tmp_path):
+    """One surgeon only: nobody to hold out, so the validation columns are empty (NaN)."""
+    settings = TrainSettings(
+        size="32x24", epochs=1, batch_size=4, embedding_dim=8, cameras="both", policy="sliding", hop=20
+    )
+    metrics = train(stereo_store, tmp_path / "run", settings, progress=False)
+    assert metrics["val_loss"].isna().all() and metrics["train_loss"].notna().all()
+    rows = embed(
+        tmp_path / "run", stereo_store, tmp_path / "e.parquet", policy="sliding", hop=20, progress=False
+    )
+    assert len(rows) > 0 and (rows["task"] == "Needle_Passing").all()

@@ -95,6 +95,22 @@ def test_buffer_fields_come_from_the_same_frames_as_the_source(tiny_store, tiny_
             )
 
 
+def test_both_cameras_stack_left_then_right_flow(stereo_store, tiny_store):
+    store = open_store(stereo_store)
+    windows = make_windows(store, "sliding", hop=40)
+    batch = make_buffer(open_cache(store, cameras="both", progress=False), windows, batch_size=2).sample()
+    assert batch["flow"].shape == (2, N_FIELDS, 4, 120, 160)
+    flow = to_device(batch, "cpu")["flow"]
+    for i, window in enumerate(batch["window"].tolist()):
+        row = windows.iloc[window]
+        frame = int(window_frames(row.start_frame)[5])
+        for channel, camera in ((0, "left"), (2, "right")):
+            source = read_flow(store.path(row.trial), frame, camera)
+            np.testing.assert_array_equal(flow[i, 5, channel : channel + 2].numpy(), source)
+    with pytest.raises(SurgemeError, match="no left/right flow"):
+        open_cache(open_store(tiny_store), cameras="both")
+
+
 def test_cache_is_reused_until_the_store_changes(tiny_store, tmp_path):
     copy = tmp_path / "store"
     shutil.copytree(tiny_store, copy, ignore=shutil.ignore_patterns(".cache"))

@@ -21,31 +21,45 @@ _BUILD = """
 import argparse, sys
 from surgeme.synth import generate
 from surgeme.ingest import command
-tree, store = sys.argv[1], sys.argv[2]
-generate(tree, tasks=["Suturing", "Knot_Tying"], surgeons=["B", "C", "D"], trials=2, seconds=6,
+tree, store, tasks, surgeons, trials, cameras = sys.argv[1:]
+generate(tree, tasks=tasks.split(","), surgeons=surgeons.split(","), trials=int(trials), seconds=6,
          size=(160, 120), seed=0, progress=False)
 parser = argparse.ArgumentParser()
 command.configure(parser)
-sys.exit(command.run(parser.parse_args([tree, store, "--size", "160x120", "--flow", "dis"])))
+arguments = [tree, store, "--size", "160x120", "--flow", "dis", "--cameras", cameras]
+sys.exit(command.run(parser.parse_args(arguments)))
 """
 
 
-def _build(base: Path) -> tuple[Path, Path]:
+def _build(base: Path, tasks: str, surgeons: str, trials: int, cameras: str) -> tuple[Path, Path]:
     tree, store = base / "tree", base / "store"
     if not (base / "done").exists():
         base.mkdir(parents=True, exist_ok=True)
-        subprocess.run([sys.executable, "-c", _BUILD, str(tree), str(store)], check=True, capture_output=True)
+        command = [sys.executable, "-c", _BUILD, str(tree), str(store), tasks, surgeons, str(trials), cameras]
+        subprocess.run(command, check=True, capture_output=True)
         (base / "done").touch()
     return tree, store
+
+
+def _tiny(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    return _build(
+        tmp_path_factory.getbasetemp() / "surgeme-tiny", ",".join(TASKS), ",".join(SURGEONS), 2, "left"
+    )
 
 
 @pytest.fixture(scope="session")
 def tiny_tree(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """The synthetic JIGSAWS tree the tiny store was ingested from."""
-    return _build(tmp_path_factory.getbasetemp() / "surgeme-tiny")[0]
+    return _tiny(tmp_path_factory)[0]
 
 
 @pytest.fixture(scope="session")
 def tiny_store(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """Suturing and Knot_Tying, surgeons B, C, D, two 6 s trials each, 160x120, DIS flow."""
-    return _build(tmp_path_factory.getbasetemp() / "surgeme-tiny")[1]
+    """Suturing and Knot_Tying, surgeons B, C, D, two 6 s trials each, 160x120, DIS flow, left camera."""
+    return _tiny(tmp_path_factory)[1]
+
+
+@pytest.fixture(scope="session")
+def stereo_store(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """One 6 s Needle_Passing trial of surgeon E with both cameras, 160x120, DIS flow."""
+    return _build(tmp_path_factory.getbasetemp() / "surgeme-stereo", "Needle_Passing", "E", 1, "both")[1]

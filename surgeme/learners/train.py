@@ -155,15 +155,16 @@ def _previous_state(run: Path, settings: TrainSettings, resume: bool) -> dict | 
 
 def _open_cache(store: Store, settings: TrainSettings, process: distributed.Process) -> TrialCache:
     """The main process builds the cache if needed; the others wait, then open it."""
+    height, width = parse_size(settings.size)
+    trials = store.trials[store.trials["task"].isin(settings.tasks)]
+    if height > trials["height"].min() or width > trials["width"].min():
+        stored = f"{trials['width'].min()}x{trials['height'].min()}"
+        raise SurgemeError(f"--size {settings.size} is larger than the store's {stored}")
     if process.main:
         cache = open_cache(store, settings.tasks, settings.cameras)
     distributed.barrier(process)
     if not process.main:
         cache = open_cache(store, settings.tasks, settings.cameras, progress=False)
-    height, width = parse_size(settings.size)
-    stored = cache.frame_size
-    if height > stored[0] or width > stored[1]:
-        raise SurgemeError(f"--size {settings.size} is larger than the store's {stored[1]}x{stored[0]}")
     return cache
 
 
@@ -197,7 +198,10 @@ def _train(
     if process.main:
         run.mkdir(parents=True, exist_ok=True)
         _write_json(run / SETTINGS_FILE, settings.to_json() | {"val_surgeons_used": list(split.val_surgeons)})
-    trained = DistributedDataParallel(model) if process.world > 1 else model
+    if process.world > 1:
+        trained = DistributedDataParallel(model, device_ids=[device.index] if device.type == "cuda" else None)
+    else:
+        trained = model
 
     def save(epoch: int, step: int) -> None:
         if process.main:

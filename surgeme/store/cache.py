@@ -49,10 +49,6 @@ class TrialCache:
         self.settings = json.loads((root / _SETTINGS).read_text())
 
     @property
-    def cameras(self) -> tuple[str, ...]:
-        return tuple(self.settings["cameras"])
-
-    @property
     def frame_size(self) -> tuple[int, int]:
         """(height, width) of the cached flow."""
         return tuple(self.data["flow"].shape[-2:])
