@@ -236,6 +236,8 @@ def _train(
     )
     steps_per_epoch = buffer.sampler.steps_per_epoch
     steps_taken = 0
+    if process.main and history:  # a run killed between its last checkpoint and its metrics
+        write_metrics(run, history)
     while epoch < settings.epochs:
         bar = tqdm(
             total=steps_per_epoch,
