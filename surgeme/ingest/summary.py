@@ -7,7 +7,7 @@ from collections import Counter
 
 from surgeme.ingest.jigsaws import SKILLS, JigsawsTree, discover
 
-HELP = "Summarise a JIGSAWS tree: usable trials per task, skill and surgeon, and skipped trials with reasons."
+HELP = "summarise a JIGSAWS tree: usable trials per task, skill and surgeon, and skipped trials with reasons"
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
