@@ -43,7 +43,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"surgeme {args.command}: error: {error}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print(f"surgeme {args.command}: interrupted; run the same command again to resume", file=sys.stderr)
+        print(
+            f"surgeme {args.command}: interrupted; finished work is kept: run the command again to resume"
+            " (train: with --resume)",
+            file=sys.stderr,
+        )
         return 130
 
 

@@ -21,7 +21,7 @@ from surgeme.ingest.flow import FARNEBACK_PARAMS, quantise_flow
 from surgeme.ingest.jigsaws import Segment, discover, read_kinematics, read_transcription
 from surgeme.ingest.trial import IngestSettings, clip_segments, ingest_trial, quaternions, runs
 from surgeme.store import mcap_reader
-from surgeme.store.schemas import FLOW_OFFSET, FLOW_SCALE, frame_time_ns
+from surgeme.store.schemas import frame_time_ns
 from surgeme.synth import generate
 
 SIZE = (160, 120)
@@ -173,7 +173,7 @@ def test_quantisation_bound_and_clipping() -> None:
     flow[0, 0] = (600.0, -700.0)
     q = quantise_flow(flow)
     assert q.dtype == np.uint16 and q.shape == (48, 32)
-    back = mcap_reader.dequantise_flow(q.astype("<u2").tobytes(), 32, 24, FLOW_SCALE, FLOW_OFFSET)
+    back = mcap_reader.dequantise_flow(q.reshape(2, 24, 32))
     error = np.abs(back - flow.transpose(2, 0, 1))
     error[:, 0, 0] = 0
     assert error.max() <= 1 / 128 + 1e-4

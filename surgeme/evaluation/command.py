@@ -5,14 +5,11 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from surgeme.arguments import comma_list
 from surgeme.evaluation.protocols import PROTOCOLS
 from surgeme.evaluation.run import BASELINES, TARGETS, UMAP_MODES, evaluate
 
 HELP = "measure what embeddings know (gesture, skill, transfer) and write OUT/report.md, .html, results.json"
-
-
-def _list(text: str) -> list[str]:
-    return [item.strip() for item in text.split(",") if item.strip()]
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -23,14 +20,17 @@ def configure(parser: argparse.ArgumentParser) -> None:
         "out", type=Path, metavar="OUT", help="folder for the report, figures and results.json"
     )
     parser.add_argument(
-        "--protocols", type=_list, default=list(PROTOCOLS), help=f"comma-separated, of {','.join(PROTOCOLS)}"
+        "--protocols",
+        type=comma_list,
+        default=list(PROTOCOLS),
+        help=f"comma-separated, of {','.join(PROTOCOLS)}",
     )
     parser.add_argument(
-        "--targets", type=_list, default=list(TARGETS), help=f"comma-separated, of {','.join(TARGETS)}"
+        "--targets", type=comma_list, default=list(TARGETS), help=f"comma-separated, of {','.join(TARGETS)}"
     )
     parser.add_argument(
         "--baselines",
-        type=_list,
+        type=comma_list,
         default=list(BASELINES),
         help=f"comma-separated, of {','.join(BASELINES)}; empty for none. random-encoder evaluates the "
         "input tables whose checkpoint is 'untrained'; kinematics needs --store",

@@ -25,6 +25,7 @@ from pathlib import Path
 import cv2
 from tqdm import tqdm
 
+from surgeme.arguments import parse_size
 from surgeme.errors import SurgemeError
 from surgeme.ingest.flow import DEFAULT_DIS_PRESET, DIS_PRESETS
 from surgeme.ingest.jigsaws import TASKS, JigsawsTree, Skipped, Trial, discover, folds_from_names
@@ -62,17 +63,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def parse_size(text: str) -> tuple[int, int]:
-    """``"320x240"`` -> (320, 240)."""
-    width, sep, height = text.lower().partition("x")
-    if not (sep and width.isdigit() and height.isdigit()) or int(width) < 16 or int(height) < 16:
-        raise SurgemeError(f"--size must be WIDTHxHEIGHT with both at least 16, e.g. 320x240 (got {text!r})")
-    return int(width), int(height)
-
-
 def settings_from_args(args: argparse.Namespace) -> IngestSettings:
     return IngestSettings(
-        size=parse_size(args.size),
+        size=parse_size(args.size, minimum=16),
         cameras=("left", "right") if args.cameras == "both" else ("left",),
         flow=args.flow,
         dis_preset=args.dis_preset,

@@ -16,7 +16,7 @@ from tqdm import tqdm
 from surgeme.errors import SurgemeError
 from surgeme.learners import distributed
 from surgeme.learners.checkpoint import CHECKPOINT, load_checkpoint
-from surgeme.learners.settings import TrainSettings, parse_size, read_settings
+from surgeme.learners.settings import TrainSettings, input_size, read_settings
 from surgeme.learners.train import SETTINGS_FILE, autocast, build_model, model_input
 from surgeme.store import make_buffer, make_windows, open_cache, open_store
 from surgeme.store.embeddings import UNTRAINED, write_embeddings
@@ -48,7 +48,7 @@ def embed(
     if windows.empty:
         raise SurgemeError(f"store {store.root} has no {policy} windows for {', '.join(tasks)}")
     cache = open_cache(store, tasks, settings.cameras, progress=progress)
-    size = parse_size(settings.size)
+    size = input_size(settings.size)
     if size[0] > cache.frame_size[0] or size[1] > cache.frame_size[1]:
         raise SurgemeError(f"the run's size {settings.size} is larger than the store's frames")
 

@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from surgeme.learners.embed import embed
 from surgeme.store.windows import DEFAULT_HOP, POLICIES
 
 HELP = "embed a store's windows with a trained (or --untrained) encoder into a Parquet table"
@@ -28,6 +27,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from surgeme.learners.embed import embed  # torch loads only when a run starts, not for --help
+
     tasks = [t for part in args.tasks for t in part.split(",") if t] if args.tasks else None
     rows = embed(
         args.run,

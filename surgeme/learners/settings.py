@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import re
 from dataclasses import dataclass
 from pathlib import Path
 
+from surgeme.arguments import parse_size
 from surgeme.errors import SurgemeError
 from surgeme.ingest.jigsaws import KINEMATICS_COLUMNS, MANIPULATORS
 from surgeme.store.windows import DEFAULT_HOP
@@ -65,7 +65,7 @@ class TrainSettings:
         return [k for k in mine if k not in MAY_CHANGE_ON_RESUME and mine[k] != theirs[k]]
 
     def check(self) -> None:
-        parse_size(self.size)
+        input_size(self.size)
         if self.targets not in TARGETS:
             raise SurgemeError(f"--targets must be one of {', '.join(TARGETS)}, not {self.targets!r}")
         for name in ("epochs", "batch_size", "embedding_dim"):
@@ -75,12 +75,10 @@ class TrainSettings:
             raise SurgemeError(f"--lr must be positive, not {self.lr}")
 
 
-def parse_size(text: str) -> tuple[int, int]:
-    """``WIDTHxHEIGHT`` -> (height, width)."""
-    match = re.fullmatch(r"\s*(\d+)\s*[xX]\s*(\d+)\s*", text)
-    if not match or 0 in (int(match[1]), int(match[2])):
-        raise SurgemeError(f"size {text!r} is not WIDTHxHEIGHT, e.g. 320x240")
-    return int(match[2]), int(match[1])
+def input_size(text: str) -> tuple[int, int]:
+    """The learner's input ``WIDTHxHEIGHT`` as (height, width), the order of tensor dimensions."""
+    width, height = parse_size(text)
+    return height, width
 
 
 def read_settings(path: Path) -> TrainSettings:

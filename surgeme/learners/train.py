@@ -31,7 +31,7 @@ from surgeme.learners.inputs import resize_flow
 from surgeme.learners.metrics import write_metrics
 from surgeme.learners.model import FlowToKinematics
 from surgeme.learners.normalise import Standardiser
-from surgeme.learners.settings import TARGETS, TrainSettings, parse_size, read_settings
+from surgeme.learners.settings import TARGETS, TrainSettings, input_size, read_settings
 from surgeme.store import TrialCache, make_buffer, make_windows, open_cache, open_store, to_device
 from surgeme.store.store import Store
 
@@ -81,7 +81,7 @@ def build_model(settings: TrainSettings) -> FlowToKinematics:
     torch.manual_seed(settings.seed)
     cameras = 2 if settings.cameras == "both" else 1
     return FlowToKinematics(
-        cameras, parse_size(settings.size), settings.embedding_dim, len(TARGETS[settings.targets])
+        cameras, input_size(settings.size), settings.embedding_dim, len(TARGETS[settings.targets])
     )
 
 
@@ -155,7 +155,7 @@ def _previous_state(run: Path, settings: TrainSettings, resume: bool) -> dict | 
 
 def _open_cache(store: Store, settings: TrainSettings, process: distributed.Process) -> TrialCache:
     """The main process builds the cache if needed; the others wait, then open it."""
-    height, width = parse_size(settings.size)
+    height, width = input_size(settings.size)
     trials = store.trials[store.trials["task"].isin(settings.tasks)]
     if height > trials["height"].min() or width > trials["width"].min():
         stored = f"{trials['width'].min()}x{trials['height'].min()}"
@@ -181,7 +181,7 @@ def _train(
     windows = make_windows(store, settings.policy, settings.tasks, settings.hop)
     split = split_windows(windows, settings)
     cache = _open_cache(store, settings, process)
-    device, size = process.device, parse_size(settings.size)
+    device, size = process.device, input_size(settings.size)
 
     model = build_model(settings).to(device)
     optimiser = torch.optim.Adam(model.parameters(), lr=settings.lr, weight_decay=settings.weight_decay)
@@ -348,7 +348,7 @@ def evaluate(
         pin_memory=process.device.type == "cuda",
         reuse=True,
     )
-    size = parse_size(settings.size)
+    size = input_size(settings.size)
     errors = trivial = count = 0.0
     for _ in range(buffer.sampler.steps_per_epoch):
         flow, kinematics = model_input(buffer.sample(), size, process.device)

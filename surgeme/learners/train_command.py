@@ -5,15 +5,16 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from surgeme.arguments import comma_list
 from surgeme.learners.settings import TARGETS, TrainSettings
-from surgeme.learners.train import train
 from surgeme.store.windows import DEFAULT_HOP, POLICIES
 
 HELP = "train the encoder on a store's flow windows to regress their kinematics"
 
 
 def _names(text: str) -> tuple[str, ...]:
-    return tuple(part.strip() for part in text.split(",") if part.strip() and part.strip().lower() != "none")
+    """Comma-separated names; ``none`` stands for no name at all (``--val-surgeons none``)."""
+    return tuple(name for name in comma_list(text) if name.lower() != "none")
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -83,6 +84,8 @@ def settings_from_args(args: argparse.Namespace) -> TrainSettings:
 
 
 def run(args: argparse.Namespace) -> int:
+    from surgeme.learners.train import train  # torch loads only when a run starts, not for --help
+
     train(
         args.store,
         args.run,

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from surgeme.arguments import comma_list, parse_size
 from surgeme.errors import SurgemeError
 from surgeme.ingest.jigsaws import SURGEONS, TASKS
 from surgeme.synth.build import QUIRK_MIN_TRIALS, generate
@@ -13,26 +14,15 @@ from surgeme.synth.motion import Knobs
 HELP = "write a synthetic JIGSAWS tree (kinematics from a gesture grammar, rendered stereo video)"
 
 
-def _size(text: str) -> tuple[int, int]:
-    width, _, height = text.lower().partition("x")
-    if not (width.isdigit() and height.isdigit()):
-        raise argparse.ArgumentTypeError(f"expected WIDTHxHEIGHT, e.g. 640x480, got {text!r}")
-    return int(width), int(height)
-
-
-def _names(text: str) -> list[str]:
-    return [part.strip() for part in text.split(",") if part.strip()]
-
-
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "out", type=Path, metavar="OUT", help="folder to write (created; empty or an earlier synth)"
     )
     parser.add_argument(
-        "--tasks", type=_names, default=list(TASKS), help="comma-separated (default: all three)"
+        "--tasks", type=comma_list, default=list(TASKS), help="comma-separated (default: all three)"
     )
     parser.add_argument(
-        "--surgeons", type=_names, default=list(SURGEONS), help="comma-separated (default: B..I)"
+        "--surgeons", type=comma_list, default=list(SURGEONS), help="comma-separated (default: B..I)"
     )
     parser.add_argument(
         "--trials", type=int, default=5, help="trials per surgeon, numbered 001.. (default: 5)"
@@ -40,9 +30,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--seconds", type=float, default=60.0, help="nominal trial length; novices take longer (default: 60)"
     )
-    parser.add_argument(
-        "--size", type=_size, default=(640, 480), help="video WIDTHxHEIGHT (default: 640x480)"
-    )
+    parser.add_argument("--size", default="640x480", help="video WIDTHxHEIGHT (default: 640x480)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--workers", type=int, default=1, help="parallel processes (default: 1)")
     parser.add_argument(
@@ -68,7 +56,7 @@ def run(args: argparse.Namespace) -> int:
         surgeons=args.surgeons,
         trials=args.trials,
         seconds=args.seconds,
-        size=args.size,
+        size=parse_size(args.size),
         seed=args.seed,
         workers=args.workers,
         quirks=quirks,
