@@ -18,7 +18,15 @@ import numpy as np
 from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 
-from surgeme.store.schemas import TOPIC_KINEMATICS, TRIAL_METADATA, flow_topic, frame_time_ns, kinematics_row
+from surgeme.store.schemas import (
+    FLOW_OFFSET,
+    FLOW_SCALE,
+    TOPIC_KINEMATICS,
+    TRIAL_METADATA,
+    flow_topic,
+    frame_time_ns,
+    kinematics_row,
+)
 
 
 @dataclass(frozen=True)
@@ -96,21 +104,21 @@ def read_kinematics(path: Path | str) -> np.ndarray:
     return np.stack(rows)
 
 
-def dequantise_flow(data: bytes, width: int, height: int, scale: float, offset: float) -> np.ndarray:
-    """A ``16UC1`` flow image (u plane above v plane, little-endian) -> (2, height, width) float32 px."""
-    planes = np.frombuffer(data, dtype="<u2").reshape(2, height, width).astype(np.float32)
-    planes -= offset
-    planes /= scale
+def dequantise_flow(quantised: np.ndarray) -> np.ndarray:
+    """Stored flow (2, H, W) uint16 -> flow in pixels, (2, H, W) float32."""
+    planes = quantised.astype(np.float32)
+    planes -= FLOW_OFFSET
+    planes /= FLOW_SCALE
     return planes
 
 
-def iter_flow(
+def iter_quantised_flow(
     path: Path | str, camera: str = "left", start: int = 0, stop: int | None = None
 ) -> Iterator[tuple[int, np.ndarray]]:
-    """(frame, flow from frame to frame+1 as (2, H, W) float32) for frames start..stop-1 of one camera.
+    """(frame, flow from frame to frame+1 as stored: (2, H, W) uint16) for frames start..stop-1.
 
-    Only the flow channel's chunks are read (chunks hold one channel each). The scale and offset come
-    from the channel's metadata.
+    Only the flow channel's chunks are read (chunks hold one channel each). A channel quantised other
+    than with the schemas' scale and offset is a ``ValueError``: every reader relies on those.
     """
     topic = flow_topic(camera)
     with open(path, "rb") as stream:
@@ -120,13 +128,23 @@ def iter_flow(
         if channel is None:
             raise ValueError(f"{path}: no {topic} channel")
         scale, offset = float(channel.metadata["scale"]), float(channel.metadata["offset"])
+        if (scale, offset) != (FLOW_SCALE, FLOW_OFFSET):
+            raise ValueError(f"{path}: {topic} is quantised with scale {scale}, offset {offset}")
         fps = float(channel.metadata["fps"])
         ending_before = None if stop is None else frame_time_ns(stop, fps)
         for _, _, message, image in reader.iter_decoded_messages(
             topics=[topic], starting_at=frame_time_ns(start, fps), ending_before=ending_before
         ):
             frame = round(message.log_time * fps / 1e9)
-            yield frame, dequantise_flow(image.data, image.width, image.height // 2, scale, offset)
+            yield frame, np.frombuffer(image.data, dtype="<u2").reshape(2, image.height // 2, image.width)
+
+
+def iter_flow(
+    path: Path | str, camera: str = "left", start: int = 0, stop: int | None = None
+) -> Iterator[tuple[int, np.ndarray]]:
+    """(frame, flow from frame to frame+1 as (2, H, W) float32 pixels) for frames start..stop-1."""
+    for frame, quantised in iter_quantised_flow(path, camera, start, stop):
+        yield frame, dequantise_flow(quantised)
 
 
 def read_flow(path: Path | str, frame: int, camera: str = "left") -> np.ndarray:

@@ -14,13 +14,11 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 from mcap.exceptions import McapError
-from mcap.reader import make_reader
-from mcap_protobuf.decoder import DecoderFactory
 
 from surgeme.errors import SurgemeError
 from surgeme.ingest.jigsaws import N_KINEMATICS
-from surgeme.store.mcap_reader import read_kinematics
-from surgeme.store.schemas import FLOW_LAYOUT, FLOW_OFFSET, FLOW_SCALE, TOPIC_KINEMATICS, flow_topic
+from surgeme.store.mcap_reader import iter_quantised_flow, read_kinematics
+from surgeme.store.schemas import FLOW_LAYOUT, TOPIC_KINEMATICS, flow_topic
 
 INDEX_FILE = "index.parquet"
 SEGMENTS_FILE = "segments.parquet"
@@ -92,62 +90,43 @@ class Store:
     def iter_flow(self, trial: str, camera: str = "left") -> Iterator[np.ndarray]:
         """The quantised flow fields (2, H, W) uint16 in frame order, one at a time."""
         row = self.trials.loc[trial]
-        n_flow, fps = int(row["n_frames"]) - 1, float(row["fps"])
-        height, width = int(row["height"]), int(row["width"])
+        n_flow, shape = int(row["n_frames"]) - 1, (2, int(row["height"]), int(row["width"]))
         expected = 0
-        for log_time, message in self._messages(trial, flow_topic(camera)):
-            frame = round(log_time * fps / 1e9)
+        for frame, field in self._quantised_flow(trial, camera):
             if frame >= n_flow:
                 continue
-            if frame != expected or message.width != width or message.height != 2 * height:
+            if frame != expected or field.shape != shape:
                 raise SurgemeError(
                     f"{self.path(trial)}: flow message at frame {frame} is not frame {expected} "
-                    f"of size {width}x{2 * height} ({FLOW_LAYOUT})"
+                    f"of shape {shape} ({FLOW_LAYOUT})"
                 )
             expected += 1
-            yield np.frombuffer(message.data, dtype="<u2").reshape(2, height, width)
+            yield field
         if expected != n_flow:
             raise SurgemeError(f"{self.path(trial)}: {flow_topic(camera)} has {expected} of {n_flow} frames")
 
     def flow_at(self, trial: str, frames: Iterable[int], camera: str = "left") -> np.ndarray:
         """Only the given flow fields, (len(frames), 2, H, W) uint16, seeking by log time in the file."""
         row = self.trials.loc[trial]
-        fps, height, width = float(row["fps"]), int(row["height"]), int(row["width"])
-        wanted = {round(frame * 1e9 / fps): i for i, frame in enumerate(frames)}
-        out = np.empty((len(wanted), 2, height, width), dtype=np.uint16)
+        wanted = {int(frame): i for i, frame in enumerate(frames)}
+        out = np.empty((len(wanted), 2, int(row["height"]), int(row["width"])), dtype=np.uint16)
         found = 0
-        for log_time, message in self._messages(trial, flow_topic(camera), min(wanted), max(wanted) + 1):
-            if log_time in wanted:
-                out[wanted[log_time]] = np.frombuffer(message.data, dtype="<u2").reshape(2, height, width)
+        for frame, field in self._quantised_flow(trial, camera, min(wanted), max(wanted) + 1):
+            if frame in wanted:
+                out[wanted[frame]] = field
                 found += 1
         if found != len(wanted):
             raise SurgemeError(f"{self.path(trial)}: {flow_topic(camera)} lacks some requested frames")
         return out
 
-    def _messages(
-        self, trial: str, topic: str, starting_at: int | None = None, ending_before: int | None = None
-    ) -> Iterator[tuple[int, object]]:
-        """(log time, decoded message) of one topic; flow channels must use the schemas' quantisation."""
+    def _quantised_flow(
+        self, trial: str, camera: str, start: int = 0, stop: int | None = None
+    ) -> Iterator[tuple[int, np.ndarray]]:
         path = self.path(trial)
         try:
-            with path.open("rb") as stream:
-                reader = make_reader(stream, decoder_factories=[DecoderFactory()])
-                for _, channel, message, decoded in reader.iter_decoded_messages(
-                    topics=[topic], starting_at=starting_at, ending_before=ending_before
-                ):
-                    _check_quantisation(path, channel)
-                    yield message.log_time, decoded
+            yield from iter_quantised_flow(path, camera, start, stop)
         except (OSError, McapError, ValueError) as error:
-            raise SurgemeError(f"{path}: cannot read {topic} ({error})") from None
-
-
-def _check_quantisation(path: Path, channel) -> None:
-    if "scale" in channel.metadata and (
-        float(channel.metadata["scale"]) != FLOW_SCALE or float(channel.metadata["offset"]) != FLOW_OFFSET
-    ):
-        raise SurgemeError(
-            f"{path}: {channel.topic} is not quantised with scale {FLOW_SCALE}, offset {FLOW_OFFSET}"
-        )
+            raise SurgemeError(f"{path}: cannot read {flow_topic(camera)} ({error})") from None
 
 
 def open_store(path: Path | str) -> Store:
