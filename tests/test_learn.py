@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+import math
 import os
 import subprocess
 import sys
@@ -18,6 +20,7 @@ from surgeme.learners.inputs import resize_flow
 from surgeme.learners.model import FlowToKinematics
 from surgeme.learners.settings import TrainSettings
 from surgeme.learners.train import StepLimitReached, train
+from surgeme.store import make_windows, open_store
 
 pytest_plugins = ["tests.test_store_fixtures"]  # the tiny_store and stereo_store fixtures
 
@@ -79,10 +82,14 @@ def _weights(run: Path) -> dict[str, torch.Tensor]:
 
 
 def test_a_killed_run_resumes_to_the_same_weights(tiny_store, tmp_path):
-    settings = TrainSettings(**{**TINY.to_json(), "checkpoint_every": 1})
+    settings = TrainSettings(**{**TINY.to_json(), "checkpoint_every": 1, "policy": "sliding", "hop": 10})
     full = train(tiny_store, tmp_path / "full", settings, progress=False)
+    held_out = json.loads((tmp_path / "full" / "settings.json").read_text())["val_surgeons_used"]
+    windows = make_windows(open_store(tiny_store), policy="sliding", tasks=["Suturing"], hop=10)
+    steps_per_epoch = math.ceil((~windows["surgeon"].isin(held_out)).sum() / settings.batch_size)
+    assert steps_per_epoch >= 2
     with pytest.raises(StepLimitReached):
-        train(tiny_store, tmp_path / "killed", settings, progress=False, stop_after_steps=5)
+        train(tiny_store, tmp_path / "killed", settings, progress=False, stop_after_steps=steps_per_epoch + 1)
     state = load_checkpoint(tmp_path / "killed" / CHECKPOINT)
     assert state["epoch"] == 1 and state["step"] > 0  # killed part-way through the second epoch
     resumed = train(tiny_store, tmp_path / "killed", settings, resume=True, progress=False)

@@ -261,6 +261,8 @@ def test_rendered_tools_are_where_the_kinematics_project(tiny: SynthReport) -> N
                 if apart and 2 <= u < SIZE[0] - 2 and 2 <= v < SIZE[1] - 2:
                     assert gray[v, u] < 0.6 * scene[v, u]  # the dark clevis at the projected tip
                     checked += 1
+            if not ((tips >= 0) & (tips < SIZE)).all():
+                continue  # a tip out of view (parked at the end of a trial): its tool is not all there
             # What differs from the still scene lies along the tools: near a tip, or left/right of it.
             ys, xs = np.nonzero(changed)
             near = np.zeros(len(xs), bool)
@@ -384,7 +386,7 @@ def _parse(*argv: str) -> argparse.Namespace:
 def test_command_line_in_parallel_workers(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = str(tmp_path / "cli")
     args = _parse(out, "--tasks", "Suturing", "--surgeons", "E,F", "--trials", "1", "--seconds", "4")
-    assert args.size == (640, 480) and args.workers == 1 and args.quirks == "auto"
+    assert args.size == "640x480" and args.workers == 1 and args.quirks == "auto"
     args = _parse(out, "--tasks", "Suturing", "--surgeons", "E,F", "--trials", "1", "--seconds", "4",
                   "--size", "64x48", "--workers", "2")  # fmt: skip
     assert command.run(args) == 0
@@ -394,5 +396,5 @@ def test_command_line_in_parallel_workers(tmp_path: Path, capsys: pytest.Capture
         command.run(_parse(out, "--tasks", "Surgery"))
     with pytest.raises(SurgemeError, match="divisible by 4"):
         command.run(_parse(out, "--size", "63x48"))
-    with pytest.raises(SystemExit):
-        _parse(out, "--size", "big")
+    with pytest.raises(SurgemeError, match="--size 'big' is not WIDTHxHEIGHT"):
+        command.run(_parse(out, "--size", "big"))

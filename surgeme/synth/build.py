@@ -30,7 +30,7 @@ from tqdm import tqdm
 from surgeme.errors import SurgemeError
 from surgeme.ingest.jigsaws import SURGEONS, TASKS
 from surgeme.synth import layout, render
-from surgeme.synth.grammar import FPS, plan_trial
+from surgeme.synth.grammar import FPS, annotate, plan_trial
 from surgeme.synth.motion import Knobs, Style, simulate
 
 QUIRK_MIN_TRIALS = 10
@@ -158,8 +158,8 @@ def _write_trial(job: _Job, root: Path) -> TrialRecord:
         return record
     style = Style.draw(_rng(job.seed, 2, SURGEONS.index(surgeon)), job.knobs)
     trial_key = (3, TASKS.index(task), SURGEONS.index(surgeon), number)
-    grammar_rng, motion_rng, video_rng, grs_rng = (
-        np.random.default_rng(s) for s in np.random.SeedSequence(job.seed, spawn_key=trial_key).spawn(4)
+    grammar_rng, motion_rng, video_rng, grs_rng, annotation_rng = (
+        np.random.default_rng(s) for s in np.random.SeedSequence(job.seed, spawn_key=trial_key).spawn(5)
     )
     plan = plan_trial(task, skill, job.seconds, style.speed, grammar_rng)
     n_rows = plan.n_frames + int(video_rng.integers(0, 30))
@@ -178,7 +178,7 @@ def _write_trial(job: _Job, root: Path) -> TrialRecord:
         layout.write_video(
             layout.video_path(root, name, camera_name), render.frames(shown, camera, scene), job.size, FPS
         )
-    rows = plan.transcription()
+    rows = annotate(plan, annotation_rng)
     layout.write_text(layout.transcription_path(root, name), layout.format_transcription(rows))
     grs = _grs(skill, number, _rng(job.seed, 4, SURGEONS.index(surgeon)), grs_rng)
     return TrialRecord(

@@ -8,6 +8,7 @@ fitted to the release's median and 10th-90th percentiles.
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -67,6 +68,26 @@ class Plan:
             rows.append((frame + 1, frame + n, gesture))
             frame += n + gap
         return rows
+
+
+ANNOTATION_NOISE = 10.0
+"""Standard deviation, in frames, of where the annotator puts the boundary between two touching segments
+relative to where the motion changes: real transcriptions are made by hand, so a segment's first frames
+often still show the end of the gesture before it."""
+
+
+def annotate(plan: Plan, rng: np.random.Generator) -> list[tuple[int, int, str]]:
+    """The plan's transcription rows as an annotator writes them: touching boundaries moved by
+    ``ANNOTATION_NOISE`` (at most half of either segment); boundaries at a gap stay where the pause is."""
+    rows = [list(row) for row in plan.transcription()]
+    for before, after in itertools.pairwise(rows):
+        if before[1] + 1 != after[0]:
+            continue
+        shift = round(float(rng.normal(0.0, ANNOTATION_NOISE)))
+        shift = int(np.clip(shift, -((before[1] - before[0]) // 2), (after[1] - after[0]) // 2))
+        before[1] += shift
+        after[0] += shift
+    return [(start, end, gesture) for start, end, gesture in rows]
 
 
 def _sequence(

@@ -152,7 +152,8 @@ class Knobs:
     style: float = 1.0
     """Per-surgeon differences: workspace rotation and offset, amplitude and speed spread."""
     jitter: float = 1.0
-    """Per-gesture-instance waypoint noise (default 2 mm) and slow drift (0.6 mm)."""
+    """Per-gesture-instance waypoint noise (2 mm), wrist-turn noise (0.2 rad), jaw angle and timing
+    noise (0.2 rad, 8%) and slow drift (0.6 mm)."""
     tremor: float = 1.0
     """High-frequency tip noise (novice 0.05 mm, intermediate 0.02, expert 0.012) and wrist noise."""
     hesitation: float = 1.0
@@ -170,6 +171,8 @@ class Style:
     offset: np.ndarray
     amplitude: float
     speed: float
+    grip_offset: float
+    """The surgeon's habitual jaw angle offset (rad): how wide "open" and how tight "hold" are."""
 
     @classmethod
     def draw(cls, rng: np.random.Generator, knobs: Knobs) -> Style:
@@ -179,6 +182,7 @@ class Style:
             offset=np.array([*rng.normal(0.0, 0.004 * k, 2), 0.0]),
             amplitude=float(np.exp(rng.normal(0.0, 0.1 * k))),
             speed=float(np.exp(rng.normal(0.0, 0.08 * k))),
+            grip_offset=float(rng.normal(0.0, 0.12 * k)),
         )
 
 
@@ -320,6 +324,22 @@ def _smooth_noise(
     return amplitude / 2 * np.sin(2 * np.pi * freq * t + phase).sum(axis=-1)
 
 
+def _grip_keys(
+    grip: tuple[tuple[float, float], ...], style: Style, knobs: Knobs, rng: np.random.Generator
+) -> list[tuple[float, np.ndarray]]:
+    """A gesture's jaw keyframes as this surgeon performs them this time: the angle shifted by the
+    surgeon's habit and by per-instance noise (0.2 rad), and the moment shifted (8% of the gesture),
+    so that the jaws alone do not give the gesture away."""
+    keys = [
+        (
+            float(np.clip(at + rng.normal(0, 0.08 * knobs.jitter), 0.05, 1.0)),
+            np.array(angle + style.grip_offset + rng.normal(0, 0.2 * knobs.jitter)),
+        )
+        for at, angle in grip
+    ]
+    return sorted(keys, key=lambda key: key[0])
+
+
 def simulate(
     task: str, plan: Plan, skill: str, style: Style, n_frames: int, rng: np.random.Generator, knobs: Knobs
 ) -> Kinematics:
@@ -352,9 +372,9 @@ def simulate(
                 previous = point
             keys = _adjustments(state[0][hand], keys, n, 0.007 if move.path else 0.0045, knobs, rng)
             pos[frame : frame + n, hand] = _through(state[0][hand], keys, s)
-            turns = [(at, np.array(v) + rng.normal(0, 0.1 * knobs.jitter, 3)) for at, v in move.turn]
+            turns = [(at, np.array(v) + rng.normal(0, 0.2 * knobs.jitter, 3)) for at, v in move.turn]
             turn[frame : frame + n, hand] = _through(state[1][hand], turns, s)
-            grips = [(at, np.array(g + rng.normal(0, 0.05))) for at, g in move.grip]
+            grips = _grip_keys(move.grip, style, knobs, rng)
             grip[frame : frame + n, hand] = _through(np.array(state[2][hand]), grips, s)
         frame += n
         state = [pos[frame - 1].copy(), turn[frame - 1].copy(), grip[frame - 1].copy()]
