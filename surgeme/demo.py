@@ -2,7 +2,10 @@
 
 synth -> ingest -> train (one encoder per task) -> embed (every encoder on every task, plus the
 untrained encoder) -> evaluate -> report. Each stage runs through the same subcommand a user would type,
-so the demo exercises exactly the code a user runs on the real release. A second run reuses what is
+so the demo exercises exactly the code a user runs on the real release. The encoders train on sliding
+windows (every 10 frames, many more than the segment windows they are evaluated on) with batch 32 and
+Adam 1e-4: with the paper's 1e-3, batch 128 and segment windows, a demo-sized set gives the encoder a
+handful of steps and its embeddings did worse than an untrained encoder's. A second run reuses what is
 done: ingest and train resume by themselves, and the other stages are skipped when a stamp in
 ``WORKDIR/.demo/`` says their inputs and settings have not changed.
 """
@@ -30,10 +33,12 @@ DEFAULTS = {
     "video_size": "320x240",
     "store_size": "160x120",
     "learner_size": "80x60",
-    "epochs": 6,
+    "epochs": 4,
+    "batch_size": 32,
+    "lr": 1e-4,
     "embedding_dim": 256,
     "workers": 2,
-    "trees": 100,
+    "trees": 60,
 }
 
 
@@ -51,6 +56,13 @@ def configure(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--learner-size", default=DEFAULTS["learner_size"], help="encoder input WxH")
     parser.add_argument("--epochs", type=int, default=DEFAULTS["epochs"])
+    parser.add_argument("--batch-size", type=int, default=DEFAULTS["batch_size"])
+    parser.add_argument(
+        "--lr",
+        type=float,
+        default=DEFAULTS["lr"],
+        help="Adam learning rate (1e-4: with 1e-3 the embeddings did worse than an untrained encoder's)",
+    )
     parser.add_argument("--embedding-dim", type=int, default=DEFAULTS["embedding_dim"])
     parser.add_argument("--workers", type=int, default=DEFAULTS["workers"], help="processes for synth/ingest")
     parser.add_argument("--trees", type=int, default=DEFAULTS["trees"], help="XGBoost boosting rounds")
@@ -109,7 +121,8 @@ def run(args: argparse.Namespace) -> int:
         run_dir = runs / task
         train_args = [str(store), str(run_dir), "--tasks", task, "--size", args.learner_size]
         train_args += ["--epochs", str(args.epochs), "--embedding-dim", str(args.embedding_dim)]
-        train_args += ["--seed", str(args.seed)]
+        train_args += ["--batch-size", str(args.batch_size), "--lr", str(args.lr), "--seed", str(args.seed)]
+        train_args += ["--policy", "sliding"]
         if (run_dir / "checkpoint.pt").is_file():
             train_args.append("--resume")
         stages.run(f"train {task}", None, lambda a=train_args: main(["train", *a]))
