@@ -10,7 +10,8 @@ from surgeme.learners.embed import embed
 from surgeme.learners.settings import TrainSettings
 from surgeme.learners.train import train
 from surgeme.store import make_windows, open_store
-from surgeme.store.embeddings import COLUMNS, FOLD_COLUMNS, UNTRAINED, read_embeddings
+from surgeme.store.embeddings import COLUMNS, UNTRAINED, read_embeddings
+from surgeme.store.windows import FOLD_COLUMNS
 
 pytest_plugins = ["tests.test_store_fixtures"]  # the tiny_store fixture
 

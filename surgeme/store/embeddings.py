@@ -19,19 +19,9 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from surgeme.errors import SurgemeError
+from surgeme.store.windows import LABEL_COLUMNS
 
-COLUMNS: tuple[str, ...] = (
-    "task",
-    "trial",
-    "surgeon",
-    "skill",
-    "gesture",
-    "start_frame",
-    "encoder_tasks",
-    "checkpoint",
-    "embedding",
-)
-FOLD_COLUMNS: tuple[str, ...] = ("fold_louo", "fold_loso")
+COLUMNS: tuple[str, ...] = (*LABEL_COLUMNS, "encoder_tasks", "checkpoint", "embedding")
 UNTRAINED = "untrained"
 KINEMATICS = "kinematics"
 

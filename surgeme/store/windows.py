@@ -25,16 +25,10 @@ CENTRE = OFFSETS[N_FIELDS // 2]
 """Offset of the field whose frame labels a sliding window (24)."""
 POLICIES: tuple[str, ...] = ("segment", "sliding")
 DEFAULT_HOP = 10
-COLUMNS: tuple[str, ...] = (
-    "task",
-    "trial",
-    "surgeon",
-    "skill",
-    "gesture",
-    "start_frame",
-    "fold_louo",
-    "fold_loso",
-)
+LABEL_COLUMNS: tuple[str, ...] = ("task", "trial", "surgeon", "skill", "gesture", "start_frame")
+"""What identifies and labels a window; the embeddings table carries the same columns."""
+FOLD_COLUMNS: tuple[str, ...] = ("fold_louo", "fold_loso")
+COLUMNS: tuple[str, ...] = (*LABEL_COLUMNS, *FOLD_COLUMNS)
 
 
 def window_frames(start_frame: int) -> np.ndarray:
