@@ -18,3 +18,10 @@ def parse_size(text: str, minimum: int = 1) -> tuple[int, int]:
 def comma_list(text: str) -> list[str]:
     """``"B, C,,D"`` -> ["B", "C", "D"]."""
     return [part.strip() for part in text.split(",") if part.strip()]
+
+
+def task_list(values: list[str] | None) -> list[str] | None:
+    """``--tasks`` given comma- or space-separated (``nargs="+"``), without repeats; None when absent."""
+    if not values:
+        return None
+    return list(dict.fromkeys(task for value in values for task in comma_list(value)))

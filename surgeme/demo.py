@@ -146,7 +146,9 @@ def run(args: argparse.Namespace) -> int:
     stages.run("evaluate", key, lambda: main(["evaluate", *evaluate_args]))
 
     timings = {name: round(seconds, 1) for name, seconds in stages.times.items()}
-    (workdir / "timings.json").write_text(json.dumps(timings, indent=2) + "\n")
+    temporary = workdir / ".timings.json.tmp"
+    temporary.write_text(json.dumps(timings, indent=2) + "\n")
+    os.replace(temporary, workdir / "timings.json")
     print("demo: wall time per stage (s): " + ", ".join(f"{k} {v}" for k, v in timings.items()))
     print(f"demo: report at {report / 'report.md'} and {report / 'report.html'}")
     return 0

@@ -398,3 +398,19 @@ def test_command_line_in_parallel_workers(tmp_path: Path, capsys: pytest.Capture
         command.run(_parse(out, "--size", "63x48"))
     with pytest.raises(SurgemeError, match="--size 'big' is not WIDTHxHEIGHT"):
         command.run(_parse(out, "--size", "big"))
+
+
+def test_rerun_with_quirks_leaves_unannotated_trials_kinematics_only(tmp_path: Path) -> None:
+    options = {
+        "tasks": ("Suturing",),
+        "surgeons": tuple("BCDEF"),
+        "trials": 2,
+        "seconds": 4,
+        "size": (64, 48),
+    }
+    generate(tmp_path, quirks=False, progress=False, **options)
+    report = generate(tmp_path, quirks=True, progress=False, **options)
+    reasons = {s.name: s.reason for s in discover(tmp_path).skipped}
+    assert report.unannotated
+    for name in report.unannotated:
+        assert reasons[name].startswith("unannotated: kinematics file only")

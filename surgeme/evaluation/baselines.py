@@ -17,6 +17,7 @@ from surgeme import store as store_api
 from surgeme.errors import SurgemeError
 from surgeme.ingest.jigsaws import N_KINEMATICS
 from surgeme.store.embeddings import KINEMATICS
+from surgeme.store.windows import DEFAULT_HOP
 
 
 def window_features(kinematics: np.ndarray, start_frame: int) -> np.ndarray:
@@ -30,11 +31,14 @@ def window_features(kinematics: np.ndarray, start_frame: int) -> np.ndarray:
 
 
 def kinematics_table(
-    store_path: Path | str, policy: str = "segment", tasks: list[str] | None = None
+    store_path: Path | str,
+    policy: str = "segment",
+    tasks: list[str] | None = None,
+    hop: int = DEFAULT_HOP,
 ) -> tuple[pd.DataFrame, np.ndarray]:
     """Rows shaped like an embeddings table (checkpoint ``kinematics``) and their (N, 1900) features."""
     store = store_api.open_store(store_path)
-    windows = store_api.make_windows(store, policy=policy, tasks=tasks).reset_index(drop=True)
+    windows = store_api.make_windows(store, policy=policy, tasks=tasks, hop=hop).reset_index(drop=True)
     features = np.empty((len(windows), store_api.N_FIELDS * N_KINEMATICS), dtype=np.float32)
     starts = windows["start_frame"].to_numpy()
     for trial, index in windows.groupby("trial").indices.items():

@@ -27,6 +27,7 @@ from surgeme.evaluation.classifier import BoostedTrees
 from surgeme.evaluation.metrics import classification_metrics, confusion, mean_std
 from surgeme.evaluation.protocols import PROTOCOLS, Unsupported, make_splits
 from surgeme.store.embeddings import KINEMATICS, UNTRAINED, read_embeddings
+from surgeme.store.windows import DEFAULT_HOP
 
 TARGETS: tuple[str, ...] = ("gesture", "skill")
 BASELINES: tuple[str, ...] = ("kinematics", "random-encoder")
@@ -153,9 +154,10 @@ def _choice(values: Sequence[str], allowed: Sequence[str], what: str) -> tuple[s
 def load_subjects(
     tables: Sequence[Path | str], baselines: Sequence[str], store: Path | str | None, notes: list[str]
 ) -> tuple[list[Subject], list[dict]]:
-    subjects, inputs = [], []
+    subjects, inputs, policies = [], [], set()
     for path in tables:
         rows, embeddings, metadata = read_embeddings(path)
+        policies.add((metadata.get("policy", "segment"), metadata.get("hop")))
         inputs.append(
             {"path": str(path), "rows": len(rows), "dim": int(embeddings.shape[1]), "metadata": metadata}
         )
@@ -166,8 +168,14 @@ def load_subjects(
         warn(notes, "random-encoder baseline skipped: no table with checkpoint 'untrained' among the inputs")
     if "kinematics" in baselines:
         if store is not None:
+            if len(policies) > 1:
+                raise SurgemeError(
+                    f"the tables embed windows of different policies {sorted(policies, key=str)}; "
+                    "the kinematics baseline needs one set of windows"
+                )
+            policy, hop = policies.pop() if policies else ("segment", None)
             tasks = sorted({s.task for s in subjects})
-            rows, features = kinematics_table(store, tasks=tasks)
+            rows, features = kinematics_table(store, policy, tasks, hop or DEFAULT_HOP)
             inputs.append({"path": f"{store} (kinematics)", "rows": len(rows), "dim": int(features.shape[1])})
             subjects.extend(subjects_of(f"{store} (kinematics)", rows, features))
         elif not any(s.representation == "kinematics" for s in subjects):

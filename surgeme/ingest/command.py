@@ -25,7 +25,7 @@ from pathlib import Path
 import cv2
 from tqdm import tqdm
 
-from surgeme.arguments import parse_size
+from surgeme.arguments import parse_size, task_list
 from surgeme.errors import SurgemeError
 from surgeme.ingest.flow import DEFAULT_DIS_PRESET, DIS_PRESETS
 from surgeme.ingest.jigsaws import TASKS, JigsawsTree, Skipped, Trial, discover, folds_from_names
@@ -93,8 +93,7 @@ def run(args: argparse.Namespace) -> int:
     settings.algorithm()  # an unusable flow setting is a user mistake: fail before any work
     if args.workers < 1:
         raise SurgemeError("--workers must be at least 1")
-    tasks = [t for item in args.tasks for t in item.split(",") if t] if args.tasks else None
-    tree = discover(args.root, tasks)
+    tree = discover(args.root, task_list(args.tasks))
     store: Path = args.store
     if store.exists() and not store.is_dir():
         raise SurgemeError(f"{store}: not a folder")

@@ -305,8 +305,7 @@ def discover(root: Path | str, tasks: list[str] | tuple[str, ...] | None = None)
     if not root.is_dir():
         raise SurgemeError(f"{root}: no such JIGSAWS folder")
     present = [t for t in TASKS if (root / t).is_dir()]
-    if tasks is None:
-        tasks = present
+    tasks = present if tasks is None else list(dict.fromkeys(tasks))
     for task in tasks:
         if task not in TASKS:
             raise SurgemeError(f"unknown task {task!r} (expected one of {', '.join(TASKS)})")

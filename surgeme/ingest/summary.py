@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 from collections import Counter
 
+from surgeme.arguments import task_list
 from surgeme.ingest.jigsaws import SKILLS, JigsawsTree, discover
 
 HELP = "summarise a JIGSAWS tree: usable trials per task, skill and surgeon, and skipped trials with reasons"
@@ -12,7 +13,7 @@ HELP = "summarise a JIGSAWS tree: usable trials per task, skill and surgeon, and
 
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("root", help="JIGSAWS root folder (the one holding Suturing/, Knot_Tying/, ...)")
-    parser.add_argument("--tasks", type=lambda s: s.split(","), default=None, help="comma-separated tasks")
+    parser.add_argument("--tasks", nargs="+", metavar="TASK", help="tasks, comma or space separated")
 
 
 def describe(tree: JigsawsTree) -> str:
@@ -38,5 +39,5 @@ def describe(tree: JigsawsTree) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    print(describe(discover(args.root, args.tasks)))
+    print(describe(discover(args.root, task_list(args.tasks))))
     return 0

@@ -16,9 +16,7 @@ import pyarrow.parquet as pq
 
 from surgeme.ingest.mcap_writer import fsync_dir
 from surgeme.store.mcap_reader import TrialInfo, read_trial_info
-
-INDEX_FILE = "index.parquet"
-SEGMENTS_FILE = "segments.parquet"
+from surgeme.store.schemas import INDEX_FILE, SEGMENTS_FILE
 
 INDEX_SCHEMA = pa.schema(
     [

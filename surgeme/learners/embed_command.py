@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from surgeme.arguments import task_list
+from surgeme.errors import SurgemeError
 from surgeme.store.windows import DEFAULT_HOP, POLICIES
 
 HELP = "embed a store's windows with a trained (or --untrained) encoder into a Parquet table"
@@ -29,13 +31,14 @@ def configure(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from surgeme.learners.embed import embed  # torch loads only when a run starts, not for --help
 
-    tasks = [t for part in args.tasks for t in part.split(",") if t] if args.tasks else None
+    if args.batch_size < 1:
+        raise SurgemeError("--batch-size must be at least 1")
     rows = embed(
         args.run,
         args.store,
         args.out,
         policy=args.policy,
-        tasks=tasks,
+        tasks=task_list(args.tasks),
         hop=args.hop,
         untrained=args.untrained,
         batch_size=args.batch_size,

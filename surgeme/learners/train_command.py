@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from surgeme.arguments import comma_list
+from surgeme.arguments import comma_list, task_list
 from surgeme.learners.settings import TARGETS, TrainSettings
 from surgeme.store.windows import DEFAULT_HOP, POLICIES
 
@@ -63,9 +63,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def settings_from_args(args: argparse.Namespace) -> TrainSettings:
-    tasks = tuple(t for part in args.tasks for t in part.split(",") if t) if args.tasks else None
+    tasks = task_list(args.tasks)
     return TrainSettings(
-        tasks=tasks,
+        tasks=tuple(tasks) if tasks else None,
         size=args.size,
         epochs=args.epochs,
         batch_size=args.batch_size,

@@ -21,6 +21,10 @@ TOPIC_KINEMATICS = "/kinematics"
 TOPIC_GESTURE = "/gesture"
 TOPIC_TF = "/tf"
 TRIAL_METADATA = "trial"
+INDEX_FILE = "index.parquet"
+"""One row per trial, beside the MCAP files (``STORE/index.parquet``)."""
+SEGMENTS_FILE = "segments.parquet"
+"""One row per gesture segment (``STORE/segments.parquet``)."""
 TRANSCRIPTION_ATTACHMENT = "transcription.txt"
 
 FLOW_SCALE = 64.0

@@ -18,10 +18,8 @@ from mcap.exceptions import McapError
 from surgeme.errors import SurgemeError
 from surgeme.ingest.jigsaws import N_KINEMATICS
 from surgeme.store.mcap_reader import iter_quantised_flow, read_kinematics
-from surgeme.store.schemas import FLOW_LAYOUT, TOPIC_KINEMATICS, flow_topic
+from surgeme.store.schemas import FLOW_LAYOUT, INDEX_FILE, SEGMENTS_FILE, TOPIC_KINEMATICS, flow_topic
 
-INDEX_FILE = "index.parquet"
-SEGMENTS_FILE = "segments.parquet"
 CAMERA_CHOICES: dict[str, tuple[str, ...]] = {"left": ("left",), "both": ("left", "right")}
 """``--cameras`` value -> the cameras whose flow is stacked, in channel order."""
 
@@ -82,10 +80,6 @@ class Store:
         if rows.shape != (n_frames, N_KINEMATICS):
             raise SurgemeError(f"{self.path(trial)}: {len(rows)} kinematics rows, index says {n_frames}")
         return rows
-
-    def flow(self, trial: str, camera: str = "left") -> np.ndarray:
-        """The trial's quantised flow, (n_frames - 1, 2, H, W) uint16: [i] is the flow from frame i to i+1."""
-        return np.stack(list(self.iter_flow(trial, camera)))
 
     def iter_flow(self, trial: str, camera: str = "left") -> Iterator[np.ndarray]:
         """The quantised flow fields (2, H, W) uint16 in frame order, one at a time."""

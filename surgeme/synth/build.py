@@ -206,8 +206,11 @@ def _prepare(out: Path) -> None:
 _OWN_FILE = re.compile(r"^(?P<name>[A-Za-z_]+_[A-Z]\d{3})(_capture[12])?\.(txt|avi)$")
 
 
-def _remove_stale(root: Path, tasks: tuple[str, ...], keep: set[str]) -> None:
-    """Delete what an earlier run into this folder wrote for tasks and trials this run does not write."""
+def _remove_stale(root: Path, tasks: tuple[str, ...], written: dict[str, str]) -> None:
+    """Delete what an earlier run into this folder wrote for tasks and trials this run does not write.
+
+    ``written`` maps trial name -> status in this run; an unannotated trial keeps only its kinematics.
+    """
     for task in TASKS:
         if task not in tasks:
             shutil.rmtree(root / task, ignore_errors=True)
@@ -216,7 +219,10 @@ def _remove_stale(root: Path, tasks: tuple[str, ...], keep: set[str]) -> None:
         for folder in ("kinematics/AllGestures", "transcriptions", "video"):
             for path in (root / task / folder).glob(f"{task}_*"):
                 match = _OWN_FILE.match(path.name)
-                if match and match["name"] not in keep:
+                if match is None:
+                    continue
+                status = written.get(match["name"], MISSING)
+                if status == MISSING or (status == UNANNOTATED and folder != "kinematics/AllGestures"):
                     path.unlink()
 
 
@@ -298,7 +304,7 @@ def generate(
                 for record in pool.map(_write_trial, jobs, [root] * len(jobs)):
                     records.append(record)
                     bar.update()
-    _remove_stale(root, tasks, {r.name for r in records if r.status != MISSING})
+    _remove_stale(root, tasks, {r.name: r.status for r in records})
     for task in tasks:
         mine = [r for r in records if r.task == task]
         annotated = [r for r in mine if r.status in (USABLE, EMPTY)]
