@@ -147,7 +147,7 @@ def test_every_referenced_figure_exists(evaluated):
     assert "figures/loss.png" in referenced and sum("umap" in r for r in referenced) == 2
     for path in referenced:
         assert (out / path).is_file() and (out / path).read_bytes()[:4] == b"\x89PNG"
-    assert not list(out.rglob(".*.tmp"))
+    assert not list(out.rglob(".*.tmp*"))
 
 
 def test_a_single_class_and_a_single_surgeon_are_skipped_with_a_reason(tmp_path, capsys):

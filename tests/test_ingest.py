@@ -317,7 +317,7 @@ def test_bad_inputs_are_reported_and_the_rest_ingested(
     assert "empty kinematics file" in reasons["skipped Suturing_H001"]
     assert len(reasons) == 6
     assert list(mtimes(store)) == ["Suturing_F001.mcap"]
-    assert not list(store.rglob("*.tmp"))
+    assert not list(store.rglob("*.tmp*"))
     assert "1 ingested" in out and "2 failed" in out and "2 skipped for bad" in out
 
     # Known release quirks alone (unannotated, 0-byte kinematics) do not fail the run.

@@ -17,7 +17,7 @@ from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
 
 from surgeme.errors import SurgemeError
-from surgeme.evaluation.files import write_atomic
+from surgeme.files import write_atomic
 from surgeme.ingest.jigsaws import GESTURES, SKILLS
 
 RUN_COLUMNS: tuple[str, ...] = ("epoch", "train_loss", "val_loss", "trivial_val_loss")

@@ -14,9 +14,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from surgeme.evaluation import paper
-from surgeme.evaluation.files import write_atomic
 from surgeme.evaluation.metrics import METRICS
 from surgeme.evaluation.protocols import PROTOCOL_NAMES
+from surgeme.files import write_atomic
 from surgeme.ingest.jigsaws import TASKS
 
 PROTOCOL_HEADERS = {"random": "Random 75/25", "louo": "LOUO", "loso": "LOSO"}

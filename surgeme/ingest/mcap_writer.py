@@ -22,6 +22,7 @@ from mcap.writer import CompressionType, Writer
 from mcap_protobuf.schema import build_file_descriptor_set
 
 import surgeme
+from surgeme.files import fsync_dir
 
 CHUNK_BYTES = 2 * 1024 * 1024
 """Uncompressed bytes buffered per channel before its chunk is written."""
@@ -127,12 +128,3 @@ class GroupedMcapWriter:
         except BaseException:
             self.abort()
             raise
-
-
-def fsync_dir(folder: Path) -> None:
-    """Make a rename inside ``folder`` durable."""
-    fd = os.open(folder, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)

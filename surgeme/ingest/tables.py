@@ -8,13 +8,12 @@ tables and the MCAP files; the column names below are part of the store's format
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from surgeme.ingest.mcap_writer import fsync_dir
+from surgeme.files import atomic_path
 from surgeme.store.mcap_reader import TrialInfo, read_trial_info
 from surgeme.store.schemas import INDEX_FILE, SEGMENTS_FILE
 
@@ -115,19 +114,10 @@ def build_tables(store: Path) -> tuple[pa.Table, pa.Table, list[str]]:
     )
 
 
-def write_atomic(table: pa.Table, path: Path) -> None:
-    """Write a Parquet file under a temporary name, fsync, then rename it into place."""
-    tmp = path.with_name(path.name + ".tmp")
-    pq.write_table(table, tmp)
-    with open(tmp, "rb+") as stream:
-        os.fsync(stream.fileno())
-    os.replace(tmp, path)
-    fsync_dir(path.parent)
-
-
 def write_tables(store: Path) -> tuple[int, int, list[str]]:
     """Rebuild both tables; returns (trials, segments, problems)."""
     index, segments, problems = build_tables(store)
-    write_atomic(index, store / INDEX_FILE)
-    write_atomic(segments, store / SEGMENTS_FILE)
+    for table, name in ((index, INDEX_FILE), (segments, SEGMENTS_FILE)):
+        with atomic_path(store / name, durable=True) as temporary:
+            pq.write_table(table, temporary)
     return index.num_rows, segments.num_rows, problems

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 import pickle
 import zipfile
 from pathlib import Path
@@ -11,18 +10,15 @@ from typing import Any
 import torch
 
 from surgeme.errors import SurgemeError
+from surgeme.files import atomic_path
 
 CHECKPOINT = "checkpoint.pt"
 REQUIRED = ("model", "optimiser", "settings", "standardiser", "epoch", "step", "rng")
 
 
 def save_checkpoint(path: Path, state: dict[str, Any]) -> None:
-    temporary = path.with_name(f".{path.name}.tmp")
-    with temporary.open("wb") as stream:
-        torch.save(state, stream)
-        stream.flush()
-        os.fsync(stream.fileno())
-    os.replace(temporary, path)
+    with atomic_path(path, durable=True) as temporary:
+        torch.save(state, temporary)
 
 
 def load_checkpoint(path: Path) -> dict[str, Any]:

@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import pandas as pd
 from matplotlib.figure import Figure
+
+from surgeme.files import atomic_path
 
 COLUMNS = (
     "epoch",
@@ -21,9 +22,8 @@ COLUMNS = (
 
 def write_metrics(run: Path, rows: list[dict]) -> None:
     frame = pd.DataFrame(rows, columns=list(COLUMNS))
-    temporary = run / ".metrics.csv.tmp"
-    frame.to_csv(temporary, index=False)
-    os.replace(temporary, run / "metrics.csv")
+    with atomic_path(run / "metrics.csv") as temporary:
+        frame.to_csv(temporary, index=False)
     figure = Figure(figsize=(6, 4))
     axes = figure.subplots()
     axes.plot(frame["epoch"], frame["train_loss"], marker="o", label="train")
@@ -34,5 +34,5 @@ def write_metrics(run: Path, rows: list[dict]) -> None:
     axes.set_ylabel("MSE (standardised kinematics)")
     axes.legend()
     figure.tight_layout()
-    figure.savefig(run / ".loss.tmp.png", dpi=100)  # Figure needs no pyplot backend
-    os.replace(run / ".loss.tmp.png", run / "loss.png")
+    with atomic_path(run / "loss.png") as temporary:
+        figure.savefig(temporary, dpi=100)  # Figure needs no pyplot backend

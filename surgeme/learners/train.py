@@ -12,7 +12,6 @@ import contextlib
 import dataclasses
 import hashlib
 import json
-import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -25,6 +24,7 @@ from torch.nn.parallel import DistributedDataParallel
 from tqdm import tqdm
 
 from surgeme.errors import SurgemeError
+from surgeme.files import write_atomic
 from surgeme.learners import distributed
 from surgeme.learners.checkpoint import CHECKPOINT, load_checkpoint, rng_state, save_checkpoint, set_rng_state
 from surgeme.learners.inputs import resize_flow
@@ -364,9 +364,7 @@ def evaluate(
 
 
 def _write_json(path: Path, data: dict) -> None:
-    temporary = path.with_name(f".{path.name}.tmp")
-    temporary.write_text(json.dumps(data, indent=1))
-    os.replace(temporary, path)
+    write_atomic(path, json.dumps(data, indent=1))
 
 
 def _write_digest(run: Path, model: torch.nn.Module, process: distributed.Process) -> None:

@@ -10,7 +10,6 @@ names the weights, or a baseline (``untrained``, ``kinematics``).
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 
 import numpy as np
@@ -19,6 +18,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from surgeme.errors import SurgemeError
+from surgeme.files import atomic_path
 from surgeme.store.windows import LABEL_COLUMNS
 
 COLUMNS: tuple[str, ...] = (*LABEL_COLUMNS, "encoder_tasks", "checkpoint", "embedding")
@@ -42,10 +42,8 @@ def write_embeddings(
     table = table.append_column("embedding", values)
     schema_metadata = {b"surgeme": json.dumps(metadata or {}).encode()}
     table = table.replace_schema_metadata({**(table.schema.metadata or {}), **schema_metadata})
-    path.parent.mkdir(parents=True, exist_ok=True)
-    temporary = path.with_name(f".{path.name}.tmp")
-    pq.write_table(table, temporary)
-    os.replace(temporary, path)
+    with atomic_path(path) as temporary:
+        pq.write_table(table, temporary)
 
 
 def read_embeddings(path: Path | str) -> tuple[pd.DataFrame, np.ndarray, dict]:

@@ -6,16 +6,15 @@ interrupted run never leaves a half-written file under a name the reader would p
 
 from __future__ import annotations
 
-import os
 import shutil
-from collections.abc import Iterable, Iterator
-from contextlib import contextmanager
+from collections.abc import Iterable
 from pathlib import Path
 
 import cv2
 import numpy as np
 
 from surgeme.errors import SurgemeError
+from surgeme.files import atomic_path, write_atomic
 from surgeme.ingest.jigsaws import CAMERAS, GESTURES, SURGEONS, TASK_GESTURES, parse_trial_name
 
 FOURCC = "DX50"
@@ -45,38 +44,18 @@ def video_path(root: Path, name: str, camera: str) -> Path:
     return root / parse_trial_name(name)[0] / "video" / f"{name}_{CAMERAS[camera]}.avi"
 
 
-def _temporary(path: Path) -> Path:
-    """A hidden sibling of ``path`` with the same extension (cv2 picks the container by extension)."""
-    return path.with_name(f".{path.stem}.tmp{os.getpid()}{path.suffix}")
-
-
 def write_bytes(path: Path, data: bytes) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    temporary = _temporary(path)
-    temporary.write_bytes(data)
-    os.replace(temporary, path)
+    write_atomic(path, data)
 
 
 def write_text(path: Path, text: str) -> None:
-    write_bytes(path, text.encode())
-
-
-@contextmanager
-def _replacing(path: Path) -> Iterator[Path]:
-    """Yield a temporary path to write; rename it to ``path`` on success, delete it on failure."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    temporary = _temporary(path)
-    try:
-        yield temporary
-        os.replace(temporary, path)
-    finally:
-        temporary.unlink(missing_ok=True)
+    write_atomic(path, text)
 
 
 def write_video(path: Path, frames: Iterable[np.ndarray], size: tuple[int, int], fps: float) -> int:
     """Encode BGR frames as a DX50 AVI; returns the number of frames written."""
     count = 0
-    with _replacing(path) as temporary:
+    with atomic_path(path) as temporary:
         writer = cv2.VideoWriter(str(temporary), cv2.VideoWriter_fourcc(*FOURCC), fps, size)
         if not writer.isOpened():
             raise SurgemeError(f"{path}: cannot open a {FOURCC} video writer (OpenCV without FFmpeg?)")
