@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import os
 import shutil
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -126,6 +129,19 @@ def test_cache_is_reused_until_the_store_changes(tiny_store, tmp_path):
     rebuilt = open_cache(open_store(copy), ["Knot_Tying"], progress=False)
     assert rebuilt.root != first.root and not first.root.exists()
     assert not any(p.name.startswith(".tmp") for p in (copy / ".cache").iterdir())
+
+
+def test_a_half_built_cache_of_a_killed_process_is_removed(tiny_store, tmp_path):
+    copy = tmp_path / "store"
+    shutil.copytree(tiny_store, copy, ignore=shutil.ignore_patterns(".cache"))
+    gone = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True)
+    abandoned = copy / ".cache" / f".tmp-0123abcd-{int(gone.stdout)}-deadbeef"
+    alive = copy / ".cache" / f".tmp-0123abcd-{os.getpid()}-cafecafe"
+    for folder in (abandoned, alive):
+        folder.mkdir(parents=True)
+        (folder / "flow.memmap").write_bytes(b"half written")
+    open_cache(open_store(copy), ["Knot_Tying"], progress=False)
+    assert not abandoned.exists() and alive.exists()
 
 
 def test_missing_task_is_a_one_line_error(tiny_store):

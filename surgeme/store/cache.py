@@ -85,7 +85,8 @@ def open_cache(
     final = folder / key
     if not (final / _SETTINGS).is_file():
         folder.mkdir(exist_ok=True)
-        temporary = folder / f".tmp-{key}-{uuid.uuid4().hex[:8]}"
+        _remove_abandoned(folder)
+        temporary = folder / f".tmp-{key}-{os.getpid()}-{uuid.uuid4().hex[:8]}"
         try:
             _build(store, settings, temporary, progress)
             os.rename(temporary, final)
@@ -143,6 +144,24 @@ def _build(store: Store, settings: dict, folder: Path, progress: bool) -> None:
         }
     ).to_parquet(folder / "trials.parquet")
     (folder / _SETTINGS).write_text(json.dumps(settings, indent=1))
+
+
+def _remove_abandoned(folder: Path) -> None:
+    """Delete half-built caches whose building process is gone (killed before it could clean up)."""
+    for other in folder.glob(".tmp-*"):
+        pid = other.name.rsplit("-", 2)[-2]
+        if pid.isdigit() and not _alive(int(pid)):
+            shutil.rmtree(other, ignore_errors=True)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
 
 
 def _remove_superseded(folder: Path, key: str, settings: dict) -> None:
