@@ -14,7 +14,6 @@ import matplotlib
 import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
-from matplotlib.ticker import MaxNLocator
 
 from surgeme.errors import SurgemeError
 from surgeme.files import write_atomic
@@ -97,27 +96,3 @@ def read_run_metrics(run: Path | str) -> pd.DataFrame:
     if metrics.empty:
         raise SurgemeError(f"{path}: no epochs")
     return metrics
-
-
-def loss_curve(metrics: pd.DataFrame, path: Path | str, title: str = "learner loss") -> Path:
-    """Training and validation loss against the trivial predictor's validation loss, per epoch."""
-    figure = Figure(figsize=(6, 4))
-    axis = figure.subplots()
-    axis.plot(metrics["epoch"], metrics["train_loss"], marker="o", ms=3, label="train")
-    if metrics["val_loss"].notna().any():
-        axis.plot(
-            metrics["epoch"], metrics["val_loss"], marker="o", ms=3, label="validation (held-out surgeons)"
-        )
-        axis.plot(
-            metrics["epoch"],
-            metrics["trivial_val_loss"],
-            ls="--",
-            color="grey",
-            label="trivial (training mean)",
-        )
-    axis.xaxis.set_major_locator(MaxNLocator(integer=True))
-    axis.set_xlabel("epoch")
-    axis.set_ylabel("MSE (standardised kinematics)")
-    axis.set_title(title)
-    axis.legend(frameon=False)
-    return _save(figure, Path(path))

@@ -26,6 +26,7 @@ from surgeme.evaluation.baselines import kinematics_table
 from surgeme.evaluation.classifier import BoostedTrees
 from surgeme.evaluation.metrics import classification_metrics, confusion, mean_std
 from surgeme.evaluation.protocols import PROTOCOLS, Unsupported, make_splits
+from surgeme.learners.metrics import loss_curve
 from surgeme.store.embeddings import KINEMATICS, UNTRAINED, read_embeddings
 from surgeme.store.windows import DEFAULT_HOP
 
@@ -267,9 +268,7 @@ def evaluate(
     out.mkdir(parents=True, exist_ok=True)
     drawn = draw_umaps(subjects, umap, out, seed, notes)
     if run_metrics is not None:
-        figures.loss_curve(
-            run_metrics, out / "figures" / "loss.png", title=f"learner loss ({Path(run).name})"
-        )
+        loss_curve(run_metrics, out / "figures" / "loss.png", title=f"learner loss ({Path(run).name})")
         drawn.append({"path": "figures/loss.png", "kind": "loss", "caption": "Learner loss per epoch"})
     everything = {
         "surgeme_version": surgeme.__version__,
