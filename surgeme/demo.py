@@ -15,12 +15,13 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
-import os
 import time
 from collections.abc import Callable
 from pathlib import Path
 
+from surgeme.arguments import comma_list
 from surgeme.errors import SurgemeError
+from surgeme.files import write_atomic
 from surgeme.ingest.jigsaws import TASKS
 
 HELP = "run synth, ingest, train, embed and evaluate on a small synthetic set and print where the report is"
@@ -88,9 +89,7 @@ class _Stages:
             if status:
                 raise SurgemeError(f"stage {name} failed (exit status {status}); see the lines above")
             if key is not None:
-                temporary = stamp.with_suffix(".tmp")
-                temporary.write_text(json.dumps(key, sort_keys=True))
-                os.replace(temporary, stamp)
+                write_atomic(stamp, json.dumps(key, sort_keys=True))
         self.times[name] = self.times.get(name, 0.0) + time.perf_counter() - started
 
 
@@ -103,7 +102,7 @@ def run(args: argparse.Namespace) -> int:
     from surgeme.cli import main
 
     workdir: Path = args.workdir
-    tasks = [t for t in args.tasks.split(",") if t]
+    tasks = comma_list(args.tasks)
     jigsaws, store = workdir / "jigsaws", workdir / "store"
     runs, tables, report = workdir / "runs", workdir / "embeddings", workdir / "report"
     stages = _Stages(workdir)
@@ -146,9 +145,7 @@ def run(args: argparse.Namespace) -> int:
     stages.run("evaluate", key, lambda: main(["evaluate", *evaluate_args]))
 
     timings = {name: round(seconds, 1) for name, seconds in stages.times.items()}
-    temporary = workdir / ".timings.json.tmp"
-    temporary.write_text(json.dumps(timings, indent=2) + "\n")
-    os.replace(temporary, workdir / "timings.json")
+    write_atomic(workdir / "timings.json", json.dumps(timings, indent=2) + "\n")
     print("demo: wall time per stage (s): " + ", ".join(f"{k} {v}" for k, v in timings.items()))
     print(f"demo: report at {report / 'report.md'} and {report / 'report.html'}")
     return 0
