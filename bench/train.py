@@ -50,7 +50,7 @@ VARIANTS: dict[str, dict] = {
 }
 FAST = "bf16 + channels-last"
 CASES = [((240, 320), 8), ((240, 320), 32), ((60, 80), 32)]
-"""(height, width), batch: the paper's input at the issue's and a larger batch, and the demo's input."""
+"""(height, width), batch: the paper's 320x240 input at batch 8 and 32, and the demo's 80x60 input."""
 EMBEDDING = 512
 
 

@@ -1,4 +1,5 @@
-"""The synthetic generator against shared/JIGSAWS_FORMAT.md, point by point, and against the reader."""
+"""The synthetic generator against docs/jigsaws.md (the release's layout, formats, quirks and statistics),
+point by point, and against the reader."""
 
 from __future__ import annotations
 

@@ -1,8 +1,9 @@
-"""Reader for the JIGSAWS release exactly as it lies on disk (see shared/JIGSAWS_FORMAT.md).
+"""Reader for the JIGSAWS release exactly as it lies on disk.
 
-``discover(root)`` finds every trial of every task, parses and checks its files, and sorts the trials
-into those an experiment can use and those it cannot (with the reason). Parsers raise
-``JigsawsFormatError`` naming the file, the line and what is wrong.
+docs/jigsaws.md describes the layout, file formats and quirks it accepts (from "Layout" to "Quirks and
+how surgeme handles them"). ``discover(root)`` finds every trial of every task, parses and checks its
+files, and sorts the trials into those an experiment can use and those it cannot (with the reason).
+Parsers raise ``JigsawsFormatError`` naming the file, the line and what is wrong.
 
 Frame indices in this module's records are 0-based and inclusive: the transcription line ``80 219 G1``
 becomes ``Segment("G1", 79, 218)``.

@@ -33,7 +33,11 @@ def configure(parser: argparse.ArgumentParser) -> None:
         "--trials", type=int, default=defaults.trials, help="trials per surgeon, numbered 001.."
     )
     parser.add_argument(
-        "--seconds", type=float, default=defaults.seconds, help="nominal trial length; novices take longer"
+        "--seconds",
+        type=float,
+        default=defaults.seconds,
+        help="an expert's trial length in seconds, the same for every task (novices take about a third "
+        "longer; no trial is shorter than about 10 s)",
     )
     parser.add_argument(
         "--size", type=size_type, default=format_size(defaults.size), help="video WIDTHxHEIGHT"

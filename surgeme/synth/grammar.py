@@ -1,4 +1,4 @@
-"""Gesture sequences and durations per task, calibrated on shared/JIGSAWS_STATS.md.
+"""Gesture sequences and durations per task, calibrated on docs/jigsaws.md, "Statistics of the real release".
 
 A trial is a lead-in (unlabelled frames), then gesture segments drawn from the task's grammar (a fixed
 opening, one loop per stitch / ring / throw, a closing G11), with an occasional unlabelled gap between
@@ -42,7 +42,8 @@ LEAD_IN_MEDIAN: dict[str, float] = {"Suturing": 5, "Knot_Tying": 26, "Needle_Pas
 LEAD_IN_MAX = 240
 
 SKILL_TIME: dict[str, float] = {"N": 1.35, "I": 0.95, "E": 1.0}
-"""How much longer than nominal a trial of this skill lasts (novices: +35%, as in the release)."""
+"""A trial's length relative to an expert's (novices: +35%), as in the release's Suturing (docs/jigsaws.md,
+"By skill")."""
 
 GAP_PROBABILITY = 0.08
 """Chance of an unlabelled gap (1-12 frames) between two consecutive segments."""

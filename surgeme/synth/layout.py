@@ -1,4 +1,4 @@
-"""File names, text formats and atomic writes of the JIGSAWS tree (shared/JIGSAWS_FORMAT.md).
+"""File names, text formats and atomic writes of the JIGSAWS tree (as in docs/jigsaws.md).
 
 Every file is written under a hidden temporary name in its final folder and renamed into place, so an
 interrupted run never leaves a half-written file under a name the reader would pick up.

@@ -30,7 +30,7 @@ Vec = tuple[float, float, float]
 OPEN, HOLD, REST = 0.45, -0.9, -0.3
 """Gripper angles (rad): jaws open, jaws closed on the needle or suture, relaxed."""
 GRIP_RANGE: tuple[tuple[float, float], tuple[float, float]] = ((-1.1, 0.54), (-1.3, 0.53))
-"""Patient-side gripper angle range, left and right hand (JIGSAWS_STATS.md)."""
+"""Patient-side gripper angle range, left and right hand (docs/jigsaws.md, "Kinematics and flow")."""
 
 RCM: np.ndarray = np.array([[-0.13, -0.03, 0.10], [0.13, -0.03, 0.10]])
 """Remote centres of motion of the left and right instruments: the shafts run from the tips to these."""

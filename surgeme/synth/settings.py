@@ -45,7 +45,12 @@ class SynthSettings:
     trials: int = 5
     """Trials per surgeon, numbered 001.."""
     seconds: float = 60.0
-    """Nominal trial length; novices take about a third longer (about 90 matches the release's lengths)."""
+    """Target length in seconds of an expert's trial, the same for every task. Intermediates' trials come
+    out about 5% shorter and novices' about 35% longer, and each surgeon's own pace moves them by about 8%.
+    Gesture loops are added until the target is reached, so a trial usually runs a little over it. Below
+    about 15 s even the shortest grammatical trial is too long: its segments shrink, to no less than 50
+    frames each, so no trial lasts less than about 10 s. The release's experts take about 90 s at
+    Suturing, 110 s at Needle_Passing and 45 s at Knot_Tying (docs/jigsaws.md, "By skill")."""
     size: tuple[int, int] = (640, 480)
     """Video (width, height); about one trial in ten gets half of it, as in the release."""
     seed: int = 0
