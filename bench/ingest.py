@@ -49,7 +49,8 @@ from surgeme.ingest.flow import make_flow
 from surgeme.ingest.jigsaws import Trial, discover
 from surgeme.ingest.pipeline import ingest_tree
 from surgeme.ingest.settings import IngestSettings
-from surgeme.ingest.video import make_encoder, resize
+from surgeme.ingest.video import make_encoder
+from surgeme.store.flow import flow_gray, resize
 from surgeme.store.format import INDEX_FILE, flow_topic, image_topic
 from surgeme.store.store import store_files
 from surgeme.synth import SynthSettings, generate
@@ -104,7 +105,7 @@ def gray_frames(trial: Trial) -> list[np.ndarray]:
         ok, frame = capture.read()
         if not ok:
             break
-        grays.append(cv2.cvtColor(resize(frame, FLOW_SIZE), cv2.COLOR_BGR2GRAY))
+        grays.append(flow_gray(frame, FLOW_SIZE))
     capture.release()
     return grays
 

@@ -31,6 +31,8 @@ COMMANDS: dict[str, str] = {
     "train": "surgeme.learners.train_command",
     "embed": "surgeme.learners.embed_command",
     "evaluate": "surgeme.evaluation.command",
+    "segment": "surgeme.segmentation.command",
+    "recognise": "surgeme.segmentation.recognise_command",
     "experiment": "surgeme.experiment.command",
     "demo": "surgeme.demo",
 }

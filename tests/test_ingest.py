@@ -17,12 +17,12 @@ from scipy.spatial.transform import Rotation
 from surgeme import rig
 from surgeme.cli import main
 from surgeme.ingest import trial as trial_module
-from surgeme.ingest.flow import FARNEBACK_PARAMS, quantise_flow
 from surgeme.ingest.jigsaws import Segment, discover, read_kinematics, read_transcription
 from surgeme.ingest.settings import IngestSettings
 from surgeme.ingest.topics import quaternions
 from surgeme.ingest.trial import clip_segments, ingest_trial, runs
 from surgeme.store import mcap_reader
+from surgeme.store.flow import FARNEBACK_PARAMS, quantise_flow
 from surgeme.store.format import frame_time_ns
 from tests.synthetic import make_tree
 

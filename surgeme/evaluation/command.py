@@ -63,6 +63,14 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--splits", type=int, default=defaults.n_splits, help="random 75/25 splits")
     parser.add_argument("--jobs", type=int, default=defaults.jobs, help="processes fitting folds in parallel")
     parser.add_argument(
+        "--segmentation",
+        type=Path,
+        nargs="+",
+        default=[],
+        metavar="SEGMENT_OUT",
+        help="surgeme segment output folders to show in the report",
+    )
+    parser.add_argument(
         "--allow-mixed-stores",
         action="store_true",
         help="evaluate tables of different stores together (every row names its store)",
@@ -85,7 +93,13 @@ def run(args: argparse.Namespace) -> int:
         allow_mixed_stores=args.allow_mixed_stores,
     )
     results = evaluate(
-        args.tables, args.out, settings, store=args.store, run=args.run, progress=not args.quiet
+        args.tables,
+        args.out,
+        settings,
+        store=args.store,
+        run=args.run,
+        segmentation=args.segmentation,
+        progress=not args.quiet,
     )
     ok = sum(r["status"] == "ok" for r in results["results"])
     print(f"evaluate: {ok} of {len(results['results'])} results; report at {args.out / 'report.html'}")

@@ -2,6 +2,10 @@
 
 UMAP runs with a fixed ``random_state`` (which makes it single-threaded) on at most ``max_points``
 windows, drawn at random with the same seed, so that the same table gives the same picture.
+
+Every gesture and every skill has one fixed colour (``LABEL_COLOURS``), in every UMAP picture and every
+segmentation timeline, so that G3 is the same green wherever it appears, whichever labels a picture
+happens to hold.
 """
 
 from __future__ import annotations
@@ -10,15 +14,45 @@ import io
 import warnings
 from pathlib import Path
 
-import matplotlib
 import numpy as np
 from matplotlib.figure import Figure
 
 from surgeme.errors import SurgemeError
 from surgeme.files import write_atomic
-from surgeme.vocabulary import GESTURES, SKILLS
+from surgeme.vocabulary import GESTURES, SKILLS, UNLABELLED
 
 MIN_UMAP_POINTS = 10
+
+LABEL_COLOURS: dict[str, str] = {
+    "G1": "#1f77b4",
+    "G2": "#ff7f0e",
+    "G3": "#2ca02c",
+    "G4": "#d62728",
+    "G5": "#9467bd",
+    "G6": "#8c564b",
+    "G7": "#e377c2",
+    "G8": "#bcbd22",
+    "G9": "#17becf",
+    "G10": "#393b79",
+    "G11": "#e7ba52",
+    "G12": "#637939",
+    "G13": "#7b4173",
+    "G14": "#ff9896",
+    "G15": "#c49c94",
+    "N": "#e6550d",
+    "I": "#3182bd",
+    "E": "#31a354",
+    UNLABELLED: "#d9d9d9",
+}
+"""Gesture, skill and unlabelled (``""``) -> colour. Tasks share gestures (Suturing and Needle_Passing use
+G1-G11, Knot_Tying G1 and G11-G15), so the gestures of any one task get clearly different hues."""
+OTHER_COLOUR = "#7f7f7f"
+"""The colour of any label outside the JIGSAWS vocabulary."""
+
+
+def label_colour(label: str) -> str:
+    """The fixed colour of a gesture, a skill or the unlabelled ``""``; grey for anything else."""
+    return LABEL_COLOURS.get(str(label), OTHER_COLOUR)
 
 
 def label_order(values: np.ndarray | list) -> list[str]:
@@ -27,7 +61,7 @@ def label_order(values: np.ndarray | list) -> list[str]:
     return sorted({str(v) for v in values}, key=lambda v: (known.get(v, len(known)), v))
 
 
-def _save(figure: Figure, path: Path) -> Path:
+def save_png(figure: Figure, path: Path) -> Path:
     """PNG through a bare ``Figure`` (Agg canvas): no pyplot state, no global backend switch."""
     buffer = io.BytesIO()
     figure.savefig(buffer, format="png", dpi=110, bbox_inches="tight")
@@ -63,11 +97,10 @@ def umap_figure(
     axes = figure.subplots(1, len(colourings), squeeze=False)
     for axis, (name, labels) in zip(axes[0], colourings.items(), strict=True):
         labels = np.asarray(labels, dtype=str)[chosen]
-        order = label_order(labels)
-        palette = matplotlib.colormaps["tab20" if len(order) > 10 else "tab10"]
-        for i, label in enumerate(order):
+        for label in label_order(labels):
             mask = labels == label
-            axis.scatter(*points[mask].T, s=6, color=palette(i % palette.N), label=f"{label} ({mask.sum()})")
+            legend = f"{label or 'unlabelled'} ({mask.sum()})"
+            axis.scatter(*points[mask].T, s=6, color=label_colour(label), label=legend)
         axis.set_title(f"coloured by {name}")
         axis.set_xticks([])
         axis.set_yticks([])
@@ -78,4 +111,4 @@ def umap_figure(
         else f"{len(chosen)} windows"
     )
     figure.suptitle(f"{title} ({shown})")
-    return _save(figure, Path(path))
+    return save_png(figure, Path(path))

@@ -116,6 +116,11 @@ def make_splits(
         return random_splits(labels, n_splits=n_splits, seed=seed)
     if protocol not in PROTOCOLS:
         raise SurgemeError(f"unknown protocol {protocol!r} (expected one of {', '.join(PROTOCOLS)})")
+    return group_splits(rows, protocol)
+
+
+def group_splits(rows: pd.DataFrame, protocol: str) -> tuple[list[Split], str]:
+    """The LOUO or LOSO folds over ``rows`` (indices into them), checked for leakage, and their origin."""
     groups, origin = fold_groups(rows, protocol)
     splits = leave_one_group_out(groups)
     key = leakage_key(rows, protocol)

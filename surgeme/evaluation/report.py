@@ -307,6 +307,10 @@ def blocks_of(results: dict) -> list[Block]:
             ),
             *(Figure(f["path"], f["caption"]) for f in results["figures"] if f["kind"] == "loss"),
         ]
+    if results.get("segmentation"):
+        from surgeme.segmentation.report import section_blocks  # it imports this module
+
+        blocks += section_blocks(results["segmentation"])
     confusions = confusion_blocks(measured)
     if confusions:
         blocks += [
@@ -385,11 +389,11 @@ def _table_html(table: Table) -> str:
     return f"<div class='table'><table><thead><tr>{header}</tr></thead><tbody>{body}</tbody></table></div>"
 
 
-def to_html(blocks: list[Block], root: Path) -> str:
-    """Self-contained HTML: the PNGs under ``root`` are inlined as base64."""
+def to_html(blocks: list[Block], root: Path, title: str = "surgeme evaluation") -> str:
+    """Self-contained HTML titled ``title``: the PNGs under ``root`` are inlined as base64."""
     head = (
         "<meta charset='utf-8'><meta name='viewport' content='width=device-width, initial-scale=1'>"
-        f"<title>surgeme evaluation</title><style>{STYLE}</style>"
+        f"<title>{html.escape(title)}</title><style>{STYLE}</style>"
     )
     parts = [f"<!DOCTYPE html><html lang='en'><head>{head}</head><body>"]
     for block in blocks:

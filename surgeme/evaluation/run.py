@@ -309,13 +309,15 @@ def evaluate(
     *,
     store: Path | str | None = None,
     run: Path | str | None = None,
+    segmentation: Sequence[Path | str] = (),
     classifier: dict | None = None,
     progress: bool = True,
 ) -> dict:
     """Evaluate every table under every protocol and target; write OUT/report.{md,html}, results.json.
 
-    ``classifier`` overrides ``BoostedTrees`` parameters (tests use fewer trees). Returns the results
-    dict that ``results.json`` holds.
+    ``segmentation``: ``surgeme segment`` output folders whose results the report shows in a section of
+    their own. ``classifier`` overrides ``BoostedTrees`` parameters (tests use fewer trees). Returns the
+    results dict that ``results.json`` holds.
     """
     settings = settings or EvaluateSettings()
     settings.check()
@@ -328,6 +330,7 @@ def evaluate(
     params = {"random_state": settings.seed, "n_estimators": settings.trees, **(classifier or {})}
     notes: list[str] = []
     check_writable(out)
+    segmentation_sections = _segmentation_sections(segmentation, out)
     subjects, inputs = load_subjects(tables, settings, store, notes)
     results = _results(subjects, settings, params, notes, progress)
     drawn = draw_umaps(subjects, settings.umap, out, settings.seed, notes, progress)
@@ -353,9 +356,18 @@ def evaluate(
         "warnings": notes,
         "figures": drawn,
         "run": None if run_metrics is None else {"path": str(run), "epochs": run_metrics.to_dict("records")},
+        "segmentation": segmentation_sections,
     }
     report.write_report(everything, out)
     return everything
+
+
+def _segmentation_sections(folders: Sequence[Path | str], out: Path) -> list[dict]:
+    if not folders:
+        return []
+    from surgeme.segmentation.report import section  # segmentation renders with this package's report
+
+    return [section(folder, out) for folder in folders]
 
 
 def _results(

@@ -10,7 +10,6 @@ import json
 from collections.abc import Callable
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
 from foxglove_schemas_protobuf.CameraCalibration_pb2 import CameraCalibration
 from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
@@ -18,10 +17,11 @@ from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
 from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
 
 from surgeme import rig
-from surgeme.ingest.flow import FlowAlgorithm, SpeedHistogram, flow_preview, quantise_flow
+from surgeme.ingest.flow import FlowAlgorithm, SpeedHistogram, flow_preview
 from surgeme.ingest.jigsaws import Segment
 from surgeme.ingest.settings import IngestSettings
-from surgeme.ingest.video import VideoError, VideoReader, make_encoder, resize
+from surgeme.ingest.video import VideoError, VideoReader, make_encoder
+from surgeme.store.flow import flow_gray, quantise_flow, resize
 from surgeme.store.format import (
     FLOW_LAYOUT,
     FLOW_OFFSET,
@@ -42,7 +42,7 @@ from surgeme.store.format import (
     image_topic,
     kinematics_message,
 )
-from surgeme.store.mcap_writer import GroupedMcapWriter
+from surgeme.store.mcap_writer import GroupedMcapWriter, stamp
 from surgeme.vocabulary import GESTURES, MANIPULATOR_FIELDS, MANIPULATORS
 
 PROGRESS_EVERY = 30
@@ -62,11 +62,6 @@ class VideoResult:
     video_size: tuple[int, int]
     speed_percentiles: dict[str, float]
     full_scale_px: float
-
-
-def _stamp(message, log_time_ns: int):
-    message.timestamp.FromNanoseconds(log_time_ns)
-    return message
 
 
 def write_video(
@@ -138,8 +133,8 @@ def write_video(
             message = encoders[camera].message_class(
                 frame_id=camera_frame(camera), data=data, format=encoders[camera].format
             )
-            out.write(image_channel, time, _stamp(message, time))
-            gray = cv2.cvtColor(resize(image, settings.size), cv2.COLOR_BGR2GRAY)
+            out.write(image_channel, time, stamp(message, time))
+            gray = flow_gray(image, settings.size)
             if frame > 0:
                 flow = algorithm.compute(previous[camera], gray)
                 before = frame_time_ns(frame - 1, fps)
@@ -151,7 +146,7 @@ def write_video(
                     step=2 * width,
                     data=quantise_flow(flow).tobytes(),
                 )
-                out.write(flow_channel, before, _stamp(raw, before))
+                out.write(flow_channel, before, stamp(raw, before))
                 if (frame - 1) % settings.preview_every == 0:
                     sub = flow[:: settings.preview_step, :: settings.preview_step]
                     previews[camera].add(before, sub)
@@ -196,7 +191,7 @@ class _Previews:
         for time, sub in zip(self.times, self.fields, strict=True):
             colour = flow_preview(sub.astype(np.float32), full_scale)
             message = CompressedImage(frame_id=camera_frame(camera), data=colour, format="jpeg")
-            out.write(channel, time, _stamp(message, time))
+            out.write(channel, time, stamp(message, time))
         self.fields.clear()
 
 
@@ -220,7 +215,7 @@ def write_calibration(
                 R=np.eye(3).reshape(-1).tolist(),
                 P=P.reshape(-1).tolist(),
             )
-            out.write(channel, time, _stamp(message, time))
+            out.write(channel, time, stamp(message, time))
 
 
 def quaternions(rotations: np.ndarray) -> np.ndarray:
@@ -313,4 +308,4 @@ def write_gestures(out: GroupedMcapWriter, covered: list[Segment], fps: float) -
                 segment_start=segment.start,
                 segment_end=segment.end,
             )
-            out.write(channel, time, _stamp(message, time))
+            out.write(channel, time, stamp(message, time))

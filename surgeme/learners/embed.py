@@ -20,12 +20,10 @@ from surgeme.console import progress as show_progress
 from surgeme.errors import SurgemeError
 from surgeme.files import check_writable
 from surgeme.learners import distributed
-from surgeme.learners.checkpoint import load_checkpoint
+from surgeme.learners.encoder import load_encoder, read_run
 from surgeme.learners.inputs import model_input
-from surgeme.learners.objectives import build_model
-from surgeme.learners.precision import resolve
-from surgeme.learners.run_folder import CHECKPOINT, SETTINGS_FILE
-from surgeme.learners.settings import EmbedSettings, TrainSettings, read_settings
+from surgeme.learners.run_folder import CHECKPOINT
+from surgeme.learners.settings import EmbedSettings, TrainSettings
 from surgeme.learners.train import check_size
 from surgeme.store import UNTRAINED, make_buffer, make_windows, open_cache, open_store, write_embeddings
 
@@ -48,7 +46,7 @@ def embed(
     embedding.check()
     run, out = Path(run), Path(out)
     check_output(out)
-    trained, state = _run_settings(run, embedding.untrained)
+    trained, state = read_run(run, embedding.untrained)
     store = open_store(store_path)
     tasks = store.select_tasks(embedding.tasks)
     windows = make_windows(store, embedding.policy, tasks, embedding.hop)
@@ -60,13 +58,8 @@ def embed(
         store, tasks, trained.cameras, images=trained.images, cache_dir=cache_dir, progress=progress
     )
 
-    compute = resolve(distributed.start().device, trained.precision, trained.channels_last)
+    model, compute = load_encoder(trained, state, distributed.start().device)
     device = compute.device
-    model = build_model(trained)
-    if state is not None:
-        model.load_state_dict(state["model"])
-    memory = torch.channels_last if compute.channels_last else torch.contiguous_format
-    model.to(device, memory_format=memory).eval()
     buffer = make_buffer(
         cache,
         windows,
@@ -130,14 +123,3 @@ def weights_identity(run: Path, settings: TrainSettings, untrained: bool) -> str
         with open(run / CHECKPOINT, "rb") as stream:
             digest = hashlib.file_digest(stream, "sha256")
     return digest.hexdigest()[:16]
-
-
-def _run_settings(run: Path, untrained: bool) -> tuple[TrainSettings, dict | None]:
-    if untrained:
-        if not (run / SETTINGS_FILE).is_file():
-            raise SurgemeError(f"{run} holds no run ({SETTINGS_FILE} missing)")
-        return read_settings(run / SETTINGS_FILE), None
-    if not (run / CHECKPOINT).is_file():
-        raise SurgemeError(f"{run} holds no trained run ({CHECKPOINT} missing)")
-    state = load_checkpoint(run / CHECKPOINT)
-    return TrainSettings.from_json(state["settings"]), state

@@ -36,6 +36,7 @@ _EXPORTS = {
     "trials_stats": "surgeme.store.stats",
     "Store": "surgeme.store.store",
     "open_store": "surgeme.store.store",
+    "frame_labels": "surgeme.store.windows",
     "make_windows": "surgeme.store.windows",
     "window_frames": "surgeme.store.windows",
     "with_future": "surgeme.store.windows",

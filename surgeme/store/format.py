@@ -24,7 +24,7 @@ import numpy as np
 import pyarrow as pa
 from google.protobuf import descriptor_pb2, descriptor_pool, message_factory, timestamp_pb2
 
-from surgeme.vocabulary import MANIPULATOR_FIELDS, MANIPULATORS
+from surgeme.vocabulary import GESTURES, MANIPULATOR_FIELDS, MANIPULATORS
 
 STORE_FORMAT = 2
 """The store's format version: bumped when what a file or table holds changes, so that ingest rewrites
@@ -33,11 +33,24 @@ older files and readers refuse a store they cannot read."""
 PACKAGE = "surgeme"
 KINEMATICS_SCHEMA = f"{PACKAGE}.Kinematics"
 GESTURE_SCHEMA = f"{PACKAGE}.Gesture"
+PROBABILITIES_SCHEMA = f"{PACKAGE}.GestureProbabilities"
 
 TOPIC_KINEMATICS = "/kinematics"
 TOPIC_GESTURE = "/gesture"
 TOPIC_PREDICTED = "/gesture/predicted"
-"""Predicted gestures (``surgeme segment`` and ``surgeme recognise`` write them in files of their own)."""
+"""Predicted gestures (``surgeme segment`` and ``surgeme recognise`` write them in files of their own),
+as ``surgeme.Gesture`` messages like the annotations on ``/gesture``."""
+TOPIC_PROBABILITIES = "/gesture/predicted/probabilities"
+"""The class probabilities behind ``/gesture/predicted`` (``surgeme.GestureProbabilities``)."""
+PREDICTION_METADATA = "prediction"
+"""The metadata record of a predictions file: what predicted, from what, for which trial."""
+
+
+def predicted_topic(variant: str = "") -> str:
+    """``/gesture/predicted``, or ``/gesture/predicted/<variant>`` for another model's predictions."""
+    return f"{TOPIC_PREDICTED}/{variant}" if variant else TOPIC_PREDICTED
+
+
 TOPIC_TF = "/tf"
 TRIAL_METADATA = "trial"
 INDEX_FILE = "index.parquet"
@@ -140,20 +153,34 @@ def _file_descriptor() -> descriptor_pb2.FileDescriptorProto:
         start=2,
     ):
         gesture.field.add(name=name, number=number, type=kind, label=optional)
+
+    # One named double per JIGSAWS gesture, so that Foxglove's Plot panel plots e.g.
+    # /gesture/predicted/probabilities.G3; a gesture outside the model's classes has probability 0.
+    probabilities = proto.message_type.add(name="GestureProbabilities")
+    probabilities.field.add(
+        name="timestamp", number=1, type=message, label=optional, type_name=".google.protobuf.Timestamp"
+    )
+    probabilities.field.add(name="frame", number=2, type=int32, label=optional)
+    probabilities.field.add(name="gesture", number=3, type=string, label=optional)
+    probabilities.field.add(name="probability", number=4, type=double, label=optional)
+    for number, name in enumerate(GESTURES, start=5):
+        probabilities.field.add(name=name, number=number, type=double, label=optional)
     return proto
 
 
-def _build_classes() -> tuple[type, type]:
+def _build_classes() -> tuple[type, type, type]:
     pool = descriptor_pool.DescriptorPool()
     pool.AddSerializedFile(timestamp_pb2.DESCRIPTOR.serialized_pb)
     pool.AddSerializedFile(_file_descriptor().SerializeToString())
-    kinematics = message_factory.GetMessageClass(pool.FindMessageTypeByName(KINEMATICS_SCHEMA))
-    gesture = message_factory.GetMessageClass(pool.FindMessageTypeByName(GESTURE_SCHEMA))
-    return kinematics, gesture
+    return tuple(
+        message_factory.GetMessageClass(pool.FindMessageTypeByName(name))
+        for name in (KINEMATICS_SCHEMA, GESTURE_SCHEMA, PROBABILITIES_SCHEMA)
+    )
 
 
-Kinematics, Gesture = _build_classes()
-"""Message classes: ``Kinematics(frame=..., psml=Manipulator(x=...))`` and ``Gesture(...)``."""
+Kinematics, Gesture, GestureProbabilities = _build_classes()
+"""Message classes: ``Kinematics(frame=..., psml=Manipulator(x=...))``, ``Gesture(...)`` and
+``GestureProbabilities(frame=..., gesture=..., probability=..., G1=..., ...)`` (a prediction's classes)."""
 
 
 def kinematics_message(frame: int, row: np.ndarray, log_time_ns: int):

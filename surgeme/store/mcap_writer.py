@@ -19,6 +19,7 @@ import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
+from typing import TypeVar
 
 from google.protobuf.message import Message
 from mcap.writer import CompressionType, Writer
@@ -29,6 +30,14 @@ from surgeme.files import fsync_dir, temporary_path
 
 CHUNK_BYTES = 2 * 1024 * 1024
 """Uncompressed bytes buffered per channel before its chunk is written."""
+
+M = TypeVar("M", bound=Message)
+
+
+def stamp(message: M, log_time_ns: int) -> M:
+    """``message`` with its ``timestamp`` field set to its log time."""
+    message.timestamp.FromNanoseconds(log_time_ns)
+    return message
 
 
 @dataclass

@@ -144,7 +144,7 @@ class Store:
 
     def gray_frames(self, trial: str, camera: str, size: tuple[int, int]) -> np.ndarray:
         """The trial's video frames in grayscale at ``size`` (width, height): (n_frames, H, W) uint8."""
-        import cv2
+        from surgeme.store.flow import flow_gray  # OpenCV, loaded only where frames are decoded
 
         path = self.existing(trial)
         n_frames = int(self.trials.loc[trial, "n_frames"])
@@ -153,8 +153,7 @@ class Store:
             count = 0
             for frame, image in iter_images(path, camera):
                 if frame < n_frames:
-                    small = cv2.resize(image, size, interpolation=cv2.INTER_AREA)
-                    out[frame] = cv2.cvtColor(small, cv2.COLOR_BGR2GRAY)
+                    out[frame] = flow_gray(image, size)
                     count += 1
         except Exception as error:  # whatever a decoder raises on damaged bytes
             raise damaged(path, image_topic(camera), error) from None

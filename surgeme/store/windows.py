@@ -50,7 +50,7 @@ def make_windows(
             starts, gestures = long["start_frame"].to_numpy(), long["gesture"].to_numpy()
         else:
             starts = np.arange(0, last_start + 1, hop)
-            gestures = _label(starts + CENTRE, trial_segments)
+            gestures = frame_labels(starts + CENTRE, trial_segments)
         parts.append(
             pd.DataFrame(
                 {
@@ -70,7 +70,9 @@ def make_windows(
     return pd.concat(parts, ignore_index=True)[list(COLUMNS)]
 
 
-def _label(frames: np.ndarray, segments: pd.DataFrame) -> np.ndarray:
+def frame_labels(frames: np.ndarray, segments: pd.DataFrame) -> np.ndarray:
+    """The gesture of each of ``frames`` from a trial's rows of ``segments.parquet`` (0-based inclusive
+    ends), ``""`` where a frame lies in no segment."""
     labels = np.full(len(frames), UNLABELLED, dtype=object)
     for segment in segments.itertuples():
         labels[(frames >= segment.start_frame) & (frames <= segment.end_frame)] = segment.gesture
