@@ -1,13 +1,12 @@
 """`surgeme demo [WORKDIR]`: the whole pipeline on a small synthetic JIGSAWS set, end to end.
 
 synth -> ingest -> train (one encoder per task) -> embed (every encoder on every task, plus the
-untrained encoder) -> evaluate -> report. Each stage runs through the same subcommand a user would type,
-so the demo exercises exactly the code a user runs on the real release. The encoders train on sliding
-windows (every 10 frames, many more than the segment windows they are evaluated on) with batch 32 and
-Adam 1e-4: with the paper's 1e-3, batch 128 and segment windows, a demo-sized set gives the encoder a
-handful of steps and its embeddings did worse than an untrained encoder's. A second run reuses what is
-done: ingest and train resume by themselves, and the other stages are skipped when a stamp in
-``WORKDIR/.demo/`` says their inputs and settings have not changed.
+untrained encoder) -> segment (each task's encoder, sliding windows every 5 frames) -> evaluate ->
+report. Each stage runs through the same subcommand a user would type, so the demo exercises exactly
+the code a user runs on the real release, and the encoders train with ``surgeme train``'s defaults (the
+learner at the store's resolution) on a store of demo size. A second run reuses what is done: ingest and
+train resume by themselves, and the other stages are skipped when a stamp in ``WORKDIR/.demo/`` says
+their inputs and settings have not changed.
 """
 
 from __future__ import annotations
@@ -22,9 +21,10 @@ from pathlib import Path
 from surgeme.arguments import comma_list
 from surgeme.errors import SurgemeError
 from surgeme.files import write_atomic
+from surgeme.learners.settings import TrainSettings
 from surgeme.vocabulary import TASKS
 
-HELP = "run synth, ingest, train, embed and evaluate on a small synthetic set and print where the report is"
+HELP = "the whole pipeline (synth to report, segmentation included) on a small synthetic set"
 
 DEFAULTS = {
     "tasks": ",".join(TASKS),
@@ -33,13 +33,10 @@ DEFAULTS = {
     "seconds": 40,
     "video_size": "320x240",
     "store_size": "160x120",
-    "learner_size": "80x60",
-    "epochs": 4,
-    "batch_size": 32,
-    "lr": 1e-4,
-    "embedding_dim": 256,
+    "learner_size": "store",
     "workers": 2,
     "trees": 60,
+    "segment_hop": 5,
 }
 
 
@@ -50,23 +47,29 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--tasks", default=DEFAULTS["tasks"], help="comma-separated tasks")
     parser.add_argument("--surgeons", default=DEFAULTS["surgeons"], help="comma-separated surgeons")
     parser.add_argument("--trials", type=int, default=DEFAULTS["trials"], help="trials per surgeon")
-    parser.add_argument("--seconds", type=float, default=DEFAULTS["seconds"], help="nominal trial length")
+    parser.add_argument(
+        "--seconds",
+        type=float,
+        default=DEFAULTS["seconds"],
+        help="an expert's trial length (synth --seconds)",
+    )
     parser.add_argument("--video-size", default=DEFAULTS["video_size"], help="synthetic video WxH")
     parser.add_argument(
         "--store-size", default=DEFAULTS["store_size"], help="stored flow WxH (ingest --size)"
     )
-    parser.add_argument("--learner-size", default=DEFAULTS["learner_size"], help="encoder input WxH")
-    parser.add_argument("--epochs", type=int, default=DEFAULTS["epochs"])
-    parser.add_argument("--batch-size", type=int, default=DEFAULTS["batch_size"])
+    train = TrainSettings()
     parser.add_argument(
-        "--lr",
-        type=float,
-        default=DEFAULTS["lr"],
-        help="Adam learning rate (1e-4: with 1e-3 the embeddings did worse than an untrained encoder's)",
+        "--learner-size", default=DEFAULTS["learner_size"], help="encoder input WxH, or store (train --size)"
     )
-    parser.add_argument("--embedding-dim", type=int, default=DEFAULTS["embedding_dim"])
+    parser.add_argument("--epochs", type=int, default=train.epochs, help="train --epochs")
+    parser.add_argument(
+        "--embedding-dim", type=int, default=train.embedding_dim, help="train --embedding-dim"
+    )
     parser.add_argument("--workers", type=int, default=DEFAULTS["workers"], help="processes for synth/ingest")
     parser.add_argument("--trees", type=int, default=DEFAULTS["trees"], help="XGBoost boosting rounds")
+    parser.add_argument(
+        "--segment-hop", type=int, default=DEFAULTS["segment_hop"], help="frames between segmentation windows"
+    )
     parser.add_argument("--seed", type=int, default=0)
 
 
@@ -120,8 +123,7 @@ def run(args: argparse.Namespace) -> int:
         run_dir = runs / task
         train_args = [str(store), str(run_dir), "--tasks", task, "--size", args.learner_size]
         train_args += ["--epochs", str(args.epochs), "--embedding-dim", str(args.embedding_dim)]
-        train_args += ["--batch-size", str(args.batch_size), "--lr", str(args.lr), "--seed", str(args.seed)]
-        train_args += ["--policy", "sliding"]
+        train_args += ["--seed", str(args.seed)]
         if (run_dir / "checkpoint.pt").is_file():
             train_args.append("--resume")
         stages.run(f"train {task}", None, lambda a=train_args: main(["train", *a]))
@@ -139,13 +141,30 @@ def run(args: argparse.Namespace) -> int:
             stages.run(f"embed {name}", key, lambda a=embed_args: main(["embed", *a]))
             outputs.append(out)
 
+    segmented: list[Path] = []
+    for task in tasks:
+        checkpoint = runs / task / "checkpoint.pt"
+        sliding = tables / f"sliding_{task}.parquet"
+        embed_args = [str(runs / task), str(store), str(sliding), "--tasks", task]
+        embed_args += ["--policy", "sliding", "--hop", str(args.segment_hop)]
+        key = {"args": embed_args, "inputs": _fingerprint(checkpoint, store / "index.parquet")}
+        stages.run(f"embed sliding_{task}", key, lambda a=embed_args: main(["embed", *a]))
+        out = workdir / "segmentation" / task
+        segment_args = [str(store), str(sliding), str(out), "--hop", str(args.segment_hop)]
+        key = {"args": segment_args, "inputs": _fingerprint(sliding)}
+        stages.run(f"segment {task}", key, lambda a=segment_args: main(["segment", *a]))
+        segmented.append(out)
+
     evaluate_args = [*map(str, outputs), str(report), "--store", str(store), "--run", str(runs / tasks[0])]
-    evaluate_args += ["--trees", str(args.trees)]
-    key = {"args": evaluate_args, "inputs": _fingerprint(*outputs)}
+    evaluate_args += ["--trees", str(args.trees), "--segmentation", *map(str, segmented)]
+    key = {
+        "args": evaluate_args,
+        "inputs": _fingerprint(*outputs, *(s / "segmentation.json" for s in segmented)),
+    }
     stages.run("evaluate", key, lambda: main(["evaluate", *evaluate_args]))
 
     timings = {name: round(seconds, 1) for name, seconds in stages.times.items()}
     write_atomic(workdir / "timings.json", json.dumps(timings, indent=2) + "\n")
     print("demo: wall time per stage (s): " + ", ".join(f"{k} {v}" for k, v in timings.items()))
-    print(f"demo: report at {report / 'report.md'} and {report / 'report.html'}")
+    print(f"demo: report at {report / 'report.html'}")
     return 0

@@ -35,8 +35,11 @@ def test_demo_runs_end_to_end_and_reuses(tmp_path: Path, capsys: pytest.CaptureF
     ok = [r for r in results["results"] if r["status"] == "ok"]
     assert {r["representation"] for r in ok} >= {"learned", "random-encoder", "kinematics"}
     timings = json.loads((workdir / "timings.json").read_text())
-    assert {"synth", "ingest", "train Suturing", "train Knot_Tying", "evaluate"} <= set(timings)
-    assert "report at" in out
+    assert {"synth", "ingest", "train Suturing", "train Knot_Tying", "segment Suturing", "evaluate"} <= set(
+        timings
+    )
+    assert "Frame-wise segmentation" in report and "Segmentation: Suturing" in report
+    assert out.strip().splitlines()[-1].endswith("report.html")
 
     assert main(["demo", str(workdir), *TINY]) == 0
     again = capsys.readouterr().out
