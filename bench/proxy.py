@@ -98,9 +98,9 @@ def measure_task(work: Path, store: Path, task: str, quick: bool, trees: int) ->
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="two tasks' worth of short trials, one epoch")
+    parser.add_argument("--quick", action="store_true", help="Suturing only, short trials, one epoch")
     parser.add_argument("--trials", type=int, default=2, help="trials per surgeon")
-    parser.add_argument("--seconds", type=float, default=40, help="nominal trial length")
+    parser.add_argument("--seconds", type=float, default=40, help="an expert's trial length")
     parser.add_argument("--trees", type=int, default=60, help="XGBoost boosting rounds")
     args = parser.parse_args()
     started = time.perf_counter()

@@ -6,7 +6,7 @@
     trees = 60
     [[recipe]]
     name = "paper-80x60"
-    size = "80x60"                   # any `surgeme train` setting, by its option name
+    size = "80x60"                   # any `surgeme train` setting, by its option name ("store": its own)
     epochs = 4
     lr = 1e-4
 
@@ -54,6 +54,8 @@ def _value(path: Path, where: str, key: str, field: dataclasses.Field, value: An
     default = field.default
     try:
         if key == "size":
+            if value == "store":
+                return None
             return parse_size(value) if isinstance(value, str) else (int(value[0]), int(value[1]))
         if key == "cameras":
             return CAMERA_CHOICES[value] if isinstance(value, str) else tuple(value)

@@ -1,6 +1,10 @@
 """The learner's settings: what ``RUN/settings.json`` records and ``--resume`` must match, and embed's.
 
-The defaults are the commands' defaults; docs/recipes.md says where each was measured.
+The defaults are the commands' defaults and the best recipe measured (docs/recipes.md): on the real
+JIGSAWS release, the learner at the store's resolution (160x120) for 6 epochs of sliding windows (hop 20,
+batch 32, standardised targets, Adam 1e-4, embedding 256) took Suturing gesture accuracy from 0.725 (at
+80x60, 4 epochs) to 0.829 under random splits, above the paper's 0.778, where the paper's raw targets
+with Adam 1e-3 learned nothing.
 """
 
 from __future__ import annotations
@@ -27,8 +31,10 @@ OBJECTIVES: tuple[str, ...] = ("regress", "contrastive", "predict")
 MAY_CHANGE_ON_RESUME = ("epochs", "checkpoint_every")
 
 
-def _size(value: Any) -> tuple[int, int]:
-    """A size as settings.json may hold it: [320, 240], or "320x240" (runs of earlier versions)."""
+def _size(value: Any) -> tuple[int, int] | None:
+    """A size as settings.json may hold it: [320, 240], "320x240" (runs of earlier versions), or None."""
+    if value is None:
+        return None
     return parse_size(value) if isinstance(value, str) else (int(value[0]), int(value[1]))
 
 
@@ -41,20 +47,22 @@ def _cameras(value: Any) -> tuple[str, ...]:
 class TrainSettings:
     tasks: tuple[str, ...] | None = None
     """None: every task of the store (resolved to the list when the run starts)."""
-    size: tuple[int, int] = (320, 240)
-    """Learner input (width, height); smaller than the store's resizes the flow on the device."""
-    epochs: int = 10
-    batch_size: int = 128
-    lr: float = 1e-3
+    size: tuple[int, int] | None = None
+    """Learner input (width, height); None: the store's flow resolution. Smaller than the store's resizes
+    the flow on the device (and hides the instruments' motion: 80x60 lost 0.10 on real Suturing)."""
+    epochs: int = 6
+    batch_size: int = 32
+    lr: float = 1e-4
     weight_decay: float = 1e-8
-    embedding_dim: int = 512
+    embedding_dim: int = 256
     cameras: tuple[str, ...] = ("left",)
     exclude_surgeons: tuple[str, ...] = ()
     val_surgeons: tuple[str, ...] | None = None
     """None: one or two surgeons chosen from the seed; () for no validation."""
     seed: int = 0
-    policy: str = "segment"
-    hop: int = DEFAULT_HOP
+    policy: str = "sliding"
+    """``sliding``: a window every ``hop`` frames (many more than the paper's one per gesture segment)."""
+    hop: int = 20
     targets: str = "all"
     objective: str = "regress"
     images: bool = False
@@ -70,6 +78,8 @@ class TrainSettings:
     @property
     def input_hw(self) -> tuple[int, int]:
         """The learner's input as (height, width), the order of tensor dimensions."""
+        if self.size is None:
+            raise ValueError("the learner's size is the store's until a run resolves it")
         return self.size[1], self.size[0]
 
     def to_json(self) -> dict:
@@ -91,7 +101,7 @@ class TrainSettings:
         return [k for k in mine if k not in MAY_CHANGE_ON_RESUME and mine[k] != theirs[k]]
 
     def check(self) -> None:
-        if min(self.size) < 1:
+        if self.size is not None and min(self.size) < 1:
             raise SurgemeError(f"--size {self.size[0]}x{self.size[1]}: at least 1 pixel each way")
         if self.targets not in TARGETS:
             raise SurgemeError(f"--targets must be one of {', '.join(TARGETS)}, not {self.targets!r}")

@@ -126,7 +126,7 @@ def train(
     if run.exists() and not run.is_dir():
         raise SurgemeError(f"{run}: exists and is not a folder; choose a new run folder")
     store = open_store(store_path)
-    settings = dataclasses.replace(settings, tasks=tuple(store.select_tasks(settings.tasks)))
+    settings = resolve_settings(store, settings)
     check_size(store, settings)
     _previous_state(run, settings, resume)  # every check before anything is written
     options = _Options(
@@ -210,6 +210,16 @@ def _open_cache(
             progress=False,
         )
     return cache
+
+
+def resolve_settings(store: Store, settings: TrainSettings) -> TrainSettings:
+    """The settings with the store's tasks (when all are meant) and its flow size (when the store's is)."""
+    tasks = tuple(store.select_tasks(settings.tasks))
+    size = settings.size
+    if size is None:
+        trials = store.trials[store.trials["task"].isin(tasks)]
+        size = (int(trials["width"].min()), int(trials["height"].min()))
+    return dataclasses.replace(settings, tasks=tasks, size=size)
 
 
 def check_size(store: Store, settings: TrainSettings) -> None:

@@ -10,7 +10,6 @@ from surgeme.arguments import (
     add_tasks,
     cameras_of,
     comma_list,
-    format_size,
     size_type,
     task_list,
 )
@@ -27,6 +26,11 @@ DESCRIPTION = (
 )
 
 
+def learner_size(text: str) -> tuple[int, int] | None:
+    """``--size``: WxH, or ``store`` (None) for the store's own flow resolution."""
+    return None if text.strip().lower() == "store" else size_type(text)
+
+
 def _names(text: str) -> tuple[str, ...]:
     """Comma-separated names; ``none`` stands for no name at all (``--val-surgeons none``)."""
     return tuple(name for name in comma_list(text) if name.lower() != "none")
@@ -39,9 +43,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
     add_tasks(parser, "to train on")
     parser.add_argument(
         "--size",
-        type=size_type,
-        default=format_size(defaults.size),
-        help="learner input WxH (at most the store's)",
+        type=learner_size,
+        default="store",
+        help="learner input WxH, at most the store's; 'store': the store's flow resolution",
     )
     parser.add_argument(
         "--epochs", type=int, default=defaults.epochs, help="passes over the training windows"
