@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from collections import Counter
 
-from surgeme.arguments import task_list
+from surgeme.arguments import add_tasks, task_list
 from surgeme.ingest.jigsaws import JigsawsTree, discover
 from surgeme.vocabulary import SKILLS
 
@@ -14,7 +14,7 @@ HELP = "summarise a JIGSAWS tree: usable trials per task, skill and surgeon, and
 
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("root", help="JIGSAWS root folder (the one holding Suturing/, Knot_Tying/, ...)")
-    parser.add_argument("--tasks", nargs="+", metavar="TASK", help="tasks, comma or space separated")
+    add_tasks(parser, "to summarise")
 
 
 def describe(tree: JigsawsTree) -> str:

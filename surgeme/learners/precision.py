@@ -14,9 +14,6 @@ from dataclasses import dataclass
 
 import torch
 
-PRECISIONS: tuple[str, ...] = ("auto", "fp32", "bf16")
-SWITCHES: tuple[str, ...] = ("auto", "on", "off")
-
 
 def native_bf16(device: torch.device) -> bool:
     """Whether ``device`` computes bf16 in hardware (not by emulation, which would be slower than fp32)."""

@@ -17,7 +17,6 @@ from typing import Any
 
 from surgeme.arguments import parse_size
 from surgeme.errors import SurgemeError
-from surgeme.learners.precision import PRECISIONS, SWITCHES
 from surgeme.store import DEFAULT_HOP, POLICIES
 from surgeme.vocabulary import CAMERA_CHOICES, CAMERAS, MOTION_COLUMNS, N_KINEMATICS
 
@@ -28,6 +27,9 @@ which flow can see in any session (absolute poses differ between sessions)."""
 OBJECTIVES: tuple[str, ...] = ("regress", "contrastive", "predict")
 """What the encoder learns from (``surgeme.learners.objectives``)."""
 
+PRECISIONS: tuple[str, ...] = ("auto", "fp32", "bf16")
+"""``--precision``: auto is bf16 where the hardware has native bf16 (``surgeme.learners.precision``)."""
+SWITCHES: tuple[str, ...] = ("auto", "on", "off")
 MAY_CHANGE_ON_RESUME = ("epochs", "checkpoint_every")
 
 

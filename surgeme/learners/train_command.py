@@ -13,8 +13,7 @@ from surgeme.arguments import (
     size_type,
     task_list,
 )
-from surgeme.learners.precision import PRECISIONS, SWITCHES
-from surgeme.learners.settings import OBJECTIVES, TARGETS, TrainSettings
+from surgeme.learners.settings import OBJECTIVES, PRECISIONS, SWITCHES, TARGETS, TrainSettings
 from surgeme.store import POLICIES
 
 HELP = "train the encoder on a store's flow windows to regress their kinematics"
