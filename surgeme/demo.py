@@ -1,12 +1,13 @@
 """`surgeme demo [WORKDIR]`: the whole pipeline on a small synthetic JIGSAWS set, end to end.
 
 synth -> ingest -> train (one encoder per task) -> embed (every encoder on every task, plus the
-untrained encoder) -> segment (each task's encoder, sliding windows every 5 frames) -> evaluate ->
-report. Each stage runs through the same subcommand a user would type, so the demo exercises exactly
-the code a user runs on the real release, and the encoders train with ``surgeme train``'s defaults (the
-learner at the store's resolution) on a store of demo size. A second run reuses what is done: ingest and
-train resume by themselves, and the other stages are skipped when a stamp in ``WORKDIR/.demo/`` says
-their inputs and settings have not changed.
+untrained encoder) -> segment (each task's encoder, sliding windows every 5 frames; the embeddings under
+LOUO, so that the demo stays within 15 minutes on 2 cores) -> evaluate -> report. Each stage runs
+through the same subcommand a user would type, so the demo exercises exactly the code a user runs on
+the real release, and the encoders train with ``surgeme train``'s defaults (the learner at the store's
+resolution) on a store of demo size. A second run reuses what is done: ingest and train resume by
+themselves, and the other stages are skipped when a stamp in ``WORKDIR/.demo/`` says their inputs and
+settings have not changed.
 """
 
 from __future__ import annotations
@@ -30,13 +31,15 @@ DEFAULTS = {
     "tasks": ",".join(TASKS),
     "surgeons": "B,C,D,E,F,G,H,I",
     "trials": 3,
-    "seconds": 40,
+    "seconds": 25,
     "video_size": "320x240",
     "store_size": "160x120",
     "learner_size": "store",
     "workers": 2,
     "trees": 60,
     "segment_hop": 5,
+    "segment_features": "embeddings",
+    "segment_protocols": "louo",
 }
 
 
@@ -69,6 +72,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--trees", type=int, default=DEFAULTS["trees"], help="XGBoost boosting rounds")
     parser.add_argument(
         "--segment-hop", type=int, default=DEFAULTS["segment_hop"], help="frames between segmentation windows"
+    )
+    parser.add_argument("--segment-features", default=DEFAULTS["segment_features"], help="segment --features")
+    parser.add_argument(
+        "--segment-protocols", default=DEFAULTS["segment_protocols"], help="segment --protocols"
     )
     parser.add_argument("--seed", type=int, default=0)
 
@@ -151,6 +158,7 @@ def run(args: argparse.Namespace) -> int:
         stages.run(f"embed sliding_{task}", key, lambda a=embed_args: main(["embed", *a]))
         out = workdir / "segmentation" / task
         segment_args = [str(store), str(sliding), str(out), "--hop", str(args.segment_hop)]
+        segment_args += ["--features", args.segment_features, "--protocols", args.segment_protocols]
         key = {"args": segment_args, "inputs": _fingerprint(sliding)}
         stages.run(f"segment {task}", key, lambda a=segment_args: main(["segment", *a]))
         segmented.append(out)

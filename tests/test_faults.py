@@ -466,6 +466,14 @@ def test_read_only_folders_are_one_line_errors_and_train_can_cache_elsewhere(
     locked.mkdir()
     mine = copy_store(store, tmp_path / "store")
     run = tables[0].parent / "run-table"
+    sliding, segmented = tmp_path / "sliding.parquet", tmp_path / "segmented"
+    embed = ["embed", run, mine, sliding, "--policy", "sliding", "--hop", "5", "--quiet"]
+    assert main(list(map(str, embed))) == 0
+    segment = ["segment", mine, sliding, segmented, "--epochs", "1", "--protocols", "louo", "--quiet"]
+    assert main([*map(str, segment), "--features", "embeddings"]) == 0
+    trial = next((mine / "Suturing").glob("*.mcap"))
+    plan = tmp_path / "plan.toml"
+    plan.write_text(f'store = "{mine}"\n[[recipe]]\nname = "tiny"\nsize = "32x24"\nepochs = 1\n')
     cases = [
         (
             "synth",
@@ -483,6 +491,9 @@ def test_read_only_folders_are_one_line_errors_and_train_can_cache_elsewhere(
         ("train", mine, locked / "run", "--size", "32x24", "--epochs", "1"),
         ("embed", run, mine, locked / "e.parquet"),
         ("evaluate", *tables, locked / "report", "--umap", "none"),
+        ("segment", mine, sliding, locked / "segmentation"),
+        ("recognise", run, trial, "--model", segmented, "--out", locked / "predicted.mcap"),
+        ("experiment", plan, locked / "experiment"),
         ("demo", locked / "demo"),
     ]
     for argv in cases:

@@ -7,7 +7,7 @@ separate gestures by. Real flow also moves where the kinematics say nothing: the
 tightens, the needle comes and goes with the gestures that hold it, the pad dents under the needle, the
 light flickers and the sensor adds noise. These are drawn here, from the trial's own gestures and tool
 poses, with sizes set by ``Knobs.props`` (needle, suture, tissue) and ``Knobs.nuisance`` (shake,
-flicker, noise); docs/jigsaws.md says how they were calibrated against the real release.
+flicker, noise); docs/jigsaws.md says how they were chosen and how bench/proxy.py checks them.
 """
 
 from __future__ import annotations
