@@ -190,25 +190,16 @@ def _open_cache(
     progress: bool,
 ) -> TrialCache:
     """The main process builds the cache if needed; the others wait, then open it."""
+
+    def opened(show: bool) -> TrialCache:
+        tasks, cameras = settings.tasks, settings.cameras
+        return open_cache(store, tasks, cameras, images=settings.images, cache_dir=cache_dir, progress=show)
+
     if process.main:
-        cache = open_cache(
-            store,
-            settings.tasks,
-            settings.cameras,
-            images=settings.images,
-            cache_dir=cache_dir,
-            progress=progress,
-        )
+        cache = opened(progress)
     distributed.barrier(process)
     if not process.main:
-        cache = open_cache(
-            store,
-            settings.tasks,
-            settings.cameras,
-            images=settings.images,
-            cache_dir=cache_dir,
-            progress=False,
-        )
+        cache = opened(False)
     return cache
 
 

@@ -8,7 +8,7 @@ MCAP schemas an ingest worker needs) does not pull in torch and TorchRL with the
 
 from __future__ import annotations
 
-import importlib
+from surgeme.lazy import lazy_exports
 
 _EXPORTS = {
     "WindowSampler": "surgeme.store.buffer",
@@ -45,7 +45,4 @@ _EXPORTS = {
 __all__ = sorted(_EXPORTS)
 
 
-def __getattr__(name: str):
-    if name not in _EXPORTS:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    return getattr(importlib.import_module(_EXPORTS[name]), name)
+__getattr__ = lazy_exports(__name__, _EXPORTS)

@@ -5,7 +5,7 @@ trials and those deliberately left unannotated, empty or missing; ``surgeme synt
 The names load lazily, so that ``surgeme --help`` (which reads the settings) does not import OpenCV.
 """
 
-import importlib
+from surgeme.lazy import lazy_exports
 
 _EXPORTS = {
     "SynthReport": "surgeme.synth.build",
@@ -19,7 +19,4 @@ _EXPORTS = {
 __all__ = sorted(_EXPORTS)
 
 
-def __getattr__(name: str):
-    if name not in _EXPORTS:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    return getattr(importlib.import_module(_EXPORTS[name]), name)
+__getattr__ = lazy_exports(__name__, _EXPORTS)
