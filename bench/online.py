@@ -4,7 +4,7 @@
 
 Makes (in DIR, reused when it is there, or in a temporary folder) a synthetic Suturing set at the demo's
 sizes: video 320x240, flow stored at 160x120 with Farneback (the demo's ingest), an encoder trained at
-80x60 on sliding windows (the demo's recipe), its sliding-window embeddings every 5 frames and
+80x60 on sliding windows (hop 20, batch 32, Adam 1e-4), its sliding-window embeddings every 5 frames and
 ``segment`` on them (embeddings features, leave one user out, offline and causal). Then every trial's
 store file is played through ``recognise`` with the causal model of the LOUO fold that never saw it, as
 fast as it decodes, and measured:
@@ -16,7 +16,7 @@ fast as it decodes, and measured:
   the causal model evaluated offline on the store's own flow;
 - the same trial at its own frame rate (``--realtime``), where frames arrive on schedule whether or not
   the recogniser is done, so falling behind would show in the latencies;
-- latency with a 160x120 encoder (the other demo size; untrained, same embedding size: latency does not
+- latency with a 160x120 encoder (the demo's learner size; untrained, same embedding size: latency does not
   depend on the weights).
 Prints the tables, then each target with PASS/FAIL; writes ``bench/results/online.json``; exits 1 when a
 target is missed. Targets on 2 CPU cores: p99 <= 100 ms per window, >= 30 frames/s, online accuracy at

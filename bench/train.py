@@ -20,6 +20,7 @@ matrix peak; the fast setting within 2% of fp32's validation loss and 2 points o
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import statistics
 import tempfile
 import time
@@ -299,7 +300,8 @@ def epochs_table(work: Path, quick: bool) -> tuple[str, list[dict], list[Target]
 
 
 def quality_table(work: Path, quick: bool) -> tuple[str, list[dict], list[Target]]:
-    """The demo's Suturing encoder in fp32 and with the defaults: validation loss and gesture accuracy."""
+    """The demo's Suturing encoder (train's defaults on the demo's store) in fp32 and with the default
+    precision: validation loss and gesture accuracy."""
     from surgeme.arguments import parse_size
     from surgeme.demo import DEFAULTS
 
@@ -316,15 +318,9 @@ def quality_table(work: Path, quick: bool) -> tuple[str, list[dict], list[Target
     )
     rows, records, results = [], [], {}
     for label, precision in (("fp32", "fp32"), ("default", "auto")):
-        settings = TrainSettings(
-            tasks=("Suturing",),
-            size=parse_size(DEFAULTS["learner_size"]),
-            epochs=1 if quick else DEFAULTS["epochs"],
-            batch_size=DEFAULTS["batch_size"],
-            lr=DEFAULTS["lr"],
-            embedding_dim=DEFAULTS["embedding_dim"],
-            policy="sliding",
-            precision=precision,
+        epochs = 1 if quick else TrainSettings().epochs
+        settings = dataclasses.replace(
+            TrainSettings(), tasks=("Suturing",), epochs=epochs, precision=precision
         )
         run = work / f"quality-{label}"
         started = time.perf_counter()
