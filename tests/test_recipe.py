@@ -1,0 +1,35 @@
+"""The default recipe learns on a synthetic Suturing set of 16 trials (8 surgeons, 2 trials of an
+expert's 40 s each, flow at 160x120): in 4 epochs the held-out-surgeon validation loss ends below the
+trivial predictor's by a margin. docs/recipes.md has the measured values (0.949 of trivial here; the
+paper's recipe ended 2% below trivial on a set like this one)."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import pytest
+
+from surgeme.learners.settings import TrainSettings
+from surgeme.learners.train import train
+from tests.synthetic import ingest, make_tree
+
+MARGIN = 0.04
+"""The validation loss must end at least this fraction below trivial."""
+
+
+@pytest.fixture(scope="module")
+def sixteen(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    base = tmp_path_factory.mktemp("recipe")
+    make_tree(
+        base / "jigsaws", tasks=["Suturing"], trials=2, seconds=40, size=(320, 240), workers=2, quirks=False
+    )
+    assert ingest(base / "jigsaws", base / "store", flow="dis", workers=2).exit_status == 0
+    return base / "store"
+
+
+def test_the_defaults_end_below_trivial_in_four_epochs(sixteen: Path, tmp_path: Path) -> None:
+    settings = dataclasses.replace(TrainSettings(), epochs=4)
+    metrics = train(sixteen, tmp_path / "run", settings, progress=False)
+    last = metrics.iloc[-1]
+    assert last["val_loss"] <= (1 - MARGIN) * last["trivial_val_loss"], metrics.to_string()
