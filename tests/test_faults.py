@@ -467,13 +467,14 @@ def test_read_only_folders_are_one_line_errors_and_train_can_cache_elsewhere(
     mine = copy_store(store, tmp_path / "store")
     run = tables[0].parent / "run-table"
     sliding, segmented = tmp_path / "sliding.parquet", tmp_path / "segmented"
-    embed = ["embed", run, mine, sliding, "--policy", "sliding", "--hop", "5", "--quiet"]
+    other = copy_store(store, tmp_path / "store-segmented")  # its cache must not serve `mine` below
+    embed = ["embed", run, other, sliding, "--policy", "sliding", "--hop", "5", "--quiet"]
     assert main(list(map(str, embed))) == 0
-    segment = ["segment", mine, sliding, segmented, "--epochs", "1", "--protocols", "louo", "--quiet"]
+    segment = ["segment", other, sliding, segmented, "--epochs", "1", "--protocols", "louo", "--quiet"]
     assert main([*map(str, segment), "--features", "embeddings"]) == 0
-    trial = next((mine / "Suturing").glob("*.mcap"))
+    trial = next((other / "Suturing").glob("*.mcap"))
     plan = tmp_path / "plan.toml"
-    plan.write_text(f'store = "{mine}"\n[[recipe]]\nname = "tiny"\nsize = "32x24"\nepochs = 1\n')
+    plan.write_text(f'store = "{other}"\n[[recipe]]\nname = "tiny"\nsize = "32x24"\nepochs = 1\n')
     cases = [
         (
             "synth",
@@ -491,7 +492,7 @@ def test_read_only_folders_are_one_line_errors_and_train_can_cache_elsewhere(
         ("train", mine, locked / "run", "--size", "32x24", "--epochs", "1"),
         ("embed", run, mine, locked / "e.parquet"),
         ("evaluate", *tables, locked / "report", "--umap", "none"),
-        ("segment", mine, sliding, locked / "segmentation"),
+        ("segment", other, sliding, locked / "segmentation"),
         ("recognise", run, trial, "--model", segmented, "--out", locked / "predicted.mcap"),
         ("experiment", plan, locked / "experiment"),
         ("demo", locked / "demo"),
