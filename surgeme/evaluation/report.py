@@ -95,7 +95,8 @@ def _number(value: float | None) -> str:
     return "—" if value is None or not math.isfinite(value) else f"{value:.4f}"
 
 
-def _task(task: str) -> str:
+def task_label(task: str) -> str:
+    """``Suturing (SU)``: a task with its short name, as every report table writes it."""
     short = TASK_SHORT.get(task)
     return f"{task} ({short})" if short else task
 
@@ -141,12 +142,12 @@ def in_task_table(results: list[dict], target: str, protocols: list[str]) -> Tab
         published = _paper(paper.IN_TASK[target].get(task))
         found = [(k, v) for k, v in grouped.items() if k[4] == task and k[5] == "in-task" and k[6] == target]
         if not found:
-            rows.append([_task(task), "not evaluated", "—", "—", *["—" for _ in protocols], published])
+            rows.append([task_label(task), "not evaluated", "—", "—", *["—" for _ in protocols], published])
         for key, by_protocol in found:
             cells = [_cell(by_protocol.get(p)) for p in protocols]
             encoder = "untrained" if key[0] == "random-encoder" else key[1] or "—"
             rows.append(
-                [_task(task), _representation(key), encoder, _windows(by_protocol), *cells, published]
+                [task_label(task), _representation(key), encoder, _windows(by_protocol), *cells, published]
             )
     header = ["Task", "Representation", "Encoder trained on", "Windows"]
     return Table([*header, *(PROTOCOL_HEADERS[p] for p in protocols), "Paper (random)"], rows)
@@ -161,7 +162,7 @@ def transfer_table(results: list[dict], protocols: list[str]) -> Table:
     pairs = list(paper.TRANSFER) + sorted(set(found) - set(paper.TRANSFER))
     rows = []
     for source, target in pairs:
-        label = f"{_task(source)} → {_task(target)}"
+        label = f"{task_label(source)} → {task_label(target)}"
         published = _paper(paper.TRANSFER.get((source, target)))
         if (source, target) not in found:
             rows.append([label, "not evaluated", "—", *["—" for _ in protocols], published])
@@ -203,7 +204,7 @@ def umap_blocks(figures: list[dict]) -> list[Block]:
     for task in tasks:
         pictures = [Figure(f["path"], f["caption"]) for f in umaps if f["task"] == task]
         if pictures:
-            blocks += [Heading(f"UMAP of {_task(task)}", 3), *pictures]
+            blocks += [Heading(f"UMAP of {task_label(task)}", 3), *pictures]
     return blocks
 
 

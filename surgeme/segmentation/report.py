@@ -14,6 +14,7 @@ from surgeme.evaluation.report import (
     Heading,
     Paragraph,
     Table,
+    task_label,
     to_html,
     to_markdown,
     with_contents,
@@ -22,7 +23,6 @@ from surgeme.evaluation.settings import PROTOCOL_NAMES
 from surgeme.files import write_atomic
 from surgeme.segmentation.metrics import METRICS
 from surgeme.segmentation.references import REFERENCES
-from surgeme.vocabulary import TASK_SHORT
 
 HEADERS = {"accuracy": "Acc.", "edit": "Edit", "f1@10": "F1@10", "f1@25": "F1@25", "f1@50": "F1@50"}
 FEATURE_NAMES = {
@@ -40,10 +40,6 @@ def _number(value: float | None) -> str:
     return "—" if value is None else f"{value:.1f}"
 
 
-def _task(task: str) -> str:
-    return f"{task} ({TASK_SHORT[task]})" if task in TASK_SHORT else task
-
-
 def results_table(results: list[dict]) -> Table:
     """One row per feature set and model: every metric as mean ± std over the folds."""
     rows = [
@@ -56,6 +52,15 @@ def results_table(results: list[dict]) -> Table:
         for r in results
     ]
     return Table(["Features", "Model", "Folds", *(HEADERS[m] for m in METRICS)], rows)
+
+
+def timeline(figure: dict) -> Figure:
+    """A trial's timeline picture with its caption, in this report and in the evaluation report."""
+    caption = (
+        f"{figure['trial']}: annotated gestures (top) and each model's prediction, one colour per gesture "
+        "(the colours of the UMAP pictures); light grey is unlabelled"
+    )
+    return Figure(figure["path"], caption)
 
 
 def references_table() -> Table:
@@ -133,7 +138,7 @@ def blocks_of(results: dict) -> list[Block]:
     ]
     for task, info in results["tasks"].items():
         blocks += [
-            Heading(_task(task)),
+            Heading(task_label(task)),
             Paragraph(
                 f"{info['trials']} trials, {info['frames']} frames ({info['unlabelled_frames']} unlabelled), "
                 f"{len(info['classes'])} gestures: {', '.join(info['classes'])}."
@@ -142,15 +147,11 @@ def blocks_of(results: dict) -> list[Block]:
         for protocol in protocols:
             mine = [r for r in results["results"] if r["task"] == task and r["protocol"] == protocol]
             if mine:
-                title = f"{_task(task)}, {PROTOCOL_NAMES[protocol]} ({protocol.upper()})"
+                title = f"{task_label(task)}, {PROTOCOL_NAMES[protocol]} ({protocol.upper()})"
                 blocks += [Heading(title, 3), results_table(mine)]
         for figure in results["figures"]:
             if figure["task"] == task and figure["in_report"]:
-                caption = (
-                    f"{figure['trial']}: annotated gestures (top) and each model's prediction, one colour "
-                    "per gesture (the colours of the UMAP pictures); light grey is unlabelled"
-                )
-                blocks.append(Figure(figure["path"], caption))
+                blocks.append(timeline(figure))
     blocks += [
         Heading("Published numbers (JIGSAWS Suturing)"),
         Paragraph(REFERENCES_NOTE),
@@ -203,16 +204,12 @@ def section_blocks(sections: list[dict]) -> list[Block]:
                 mine = [r for r in part["results"] if r["task"] == task and r["protocol"] == protocol]
                 if mine:
                     blocks += [
-                        Heading(f"Segmentation: {_task(task)}, {protocol.upper()}", 3),
+                        Heading(f"Segmentation: {task_label(task)}, {protocol.upper()}", 3),
                         results_table(mine),
                     ]
             for figure in part["figures"]:
                 if figure["task"] == task:
-                    caption = (
-                        f"{figure['trial']}: annotated gestures (top) and each model's prediction, one "
-                        "colour per gesture (the colours of the UMAP pictures)"
-                    )
-                    blocks.append(Figure(figure["path"], caption))
+                    blocks.append(timeline(figure))
     return blocks
 
 
