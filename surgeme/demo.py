@@ -13,6 +13,7 @@ settings have not changed.
 from __future__ import annotations
 
 import argparse
+import functools
 import hashlib
 import json
 import time
@@ -105,7 +106,14 @@ class _Stages:
 
 def _fingerprint(*paths: Path) -> list[list[str]]:
     """Name and content hash of each input file: stages that rewrite an unchanged file do not count."""
-    return [[str(p), hashlib.sha256(p.read_bytes()).hexdigest()] for p in paths]
+    return [[str(p), _digest(p, p.stat().st_mtime_ns, p.stat().st_size)] for p in paths]
+
+
+@functools.cache
+def _digest(path: Path, mtime_ns: int, size: int) -> str:
+    """The content hash of ``path`` as it was at ``mtime_ns`` and ``size``: every stage's key names a
+    run's checkpoint, which is hashed once, not once per stage."""
+    return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
 def run(args: argparse.Namespace) -> int:
