@@ -18,6 +18,8 @@ ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "bench" / "results"
 sys.path.insert(0, str(ROOT))
 
+from surgeme.files import write_atomic  # noqa: E402  (after the repository is on the path)
+
 
 @dataclass(frozen=True)
 class Target:
@@ -81,7 +83,8 @@ def table(header: list[str], rows: list[list]) -> str:
 
 
 def finish(name: str, text: str, targets: list[Target], data: dict, started: float) -> int:
-    """Print the table and the targets, write ``bench/results/<name>.json``; 1 when a target is missed."""
+    """Print the table and the targets, write ``bench/results/<name>.json``; 1 when a target is missed,
+    or when there is none (a bench that checked nothing has not passed)."""
     print(text)
     print()
     for target in targets:
@@ -94,7 +97,6 @@ def finish(name: str, text: str, targets: list[Target], data: dict, started: flo
         **data,
     }
     RESULTS.mkdir(parents=True, exist_ok=True)
-    path = RESULTS / f"{name}.json"
-    path.write_text(json.dumps(result, indent=1, default=str) + "\n")
+    path = write_atomic(RESULTS / f"{name}.json", json.dumps(result, indent=1, default=str) + "\n")
     print(f"\n{name}: {sum(t.passed for t in targets)} of {len(targets)} targets met; {path}")
-    return 0 if all(t.passed for t in targets) else 1
+    return 0 if targets and all(t.passed for t in targets) else 1
