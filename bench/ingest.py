@@ -14,7 +14,10 @@ The set is synthetic Suturing at the release's 640x480 (2.3 minutes of video; 53
 - from every store's MCAP summaries: KiB per stored flow field and per stored video frame (each channel's
   compressed chunks over its messages), whole-file KiB per frame and MiB per trial;
 - each stored-video encoding alone (H.264 at 640x480, JPEG at 320x240 and 640x480), ms per frame, to
-  explain the default-against-before speed.
+  explain the default-against-before speed;
+- the default-against-before speed again in ``ROUNDS`` rounds, the two runs of each round back to back and
+  their order alternating (default first, then before first, ...): a shared machine's speed drifts by
+  tens of percent within minutes, so the target takes the median of the rounds' ratios.
 Prints the measurements and the ratios in tables, then each target with PASS/FAIL; writes
 ``bench/results/ingest.json``; exits 1 when a target is missed.
 
@@ -59,6 +62,8 @@ from surgeme.synth.grammar import FPS
 SOURCE_SIZE = (640, 480)
 FLOW_SIZE = IngestSettings().size
 CAMERA = "left"
+ROUNDS = 3
+"""Rounds of the default-against-before comparison (the first is the ``cases()`` runs themselves)."""
 KIB = 1024
 MIB = 1024 * 1024
 
@@ -263,6 +268,11 @@ def start_fork_server() -> float:
     return time.perf_counter() - started
 
 
+def speed_ratio(a: dict, b: dict) -> float:
+    """How much faster run ``a`` went than run ``b`` (flow fields per second)."""
+    return a["flow_fields_per_s"] / b["flow_fields_per_s"]
+
+
 def report(results: dict, synth: dict) -> tuple[str, list[Target], dict]:
     bare = results["bare_farneback"]
     simple = results["simple_npy"]
@@ -298,20 +308,21 @@ def report(results: dict, synth: dict) -> tuple[str, list[Target], dict]:
         name = f"{run['label']} ({run['settings']['flow']})"
         rows.append(row(name, run["settings"]["workers"], ", ".join(run["video"]), run))
 
-    def speed(a: dict, b: dict) -> float:
-        return a["flow_fields_per_s"] / b["flow_fields_per_s"]
+    rounds = results["rounds"]
+    default_vs_before = float(np.median(rounds))
 
     def video(a: dict, b: dict) -> float:
         return a["kib_per_video_frame"] / b["kib_per_video_frame"]
 
     ratios = {
-        "farneback 1 worker / bare Farneback (speed)": speed(fb1, bare),
-        "farneback 1 worker / simple .npy (speed)": speed(fb1, simple),
-        "farneback 2 workers / 1 worker (speed)": speed(fb2, fb1),
-        "dis 2 workers / 1 worker (speed)": speed(dis2, dis1),
-        "dis / farneback, 2 workers (speed)": speed(dis2, fb2),
-        f"default ({h264_source}) / before ({jpeg_flow}), farneback 2 workers (speed)": speed(fb2, before),
-        f"{jpeg_source} / before ({jpeg_flow}), farneback 2 workers (speed)": speed(jpeg, before),
+        "farneback 1 worker / bare Farneback (speed)": speed_ratio(fb1, bare),
+        "farneback 1 worker / simple .npy (speed)": speed_ratio(fb1, simple),
+        "farneback 2 workers / 1 worker (speed)": speed_ratio(fb2, fb1),
+        "dis 2 workers / 1 worker (speed)": speed_ratio(dis2, dis1),
+        "dis / farneback, 2 workers (speed)": speed_ratio(dis2, fb2),
+        f"default ({h264_source}) / before ({jpeg_flow}), farneback 2 workers (speed), median of "
+        f"{len(rounds)} rounds ({', '.join(f'{r:.3f}' for r in rounds)})": default_vs_before,
+        f"{jpeg_source} / before ({jpeg_flow}), farneback 2 workers (speed)": speed_ratio(jpeg, before),
         f"{h264_source} / {jpeg_source} (KiB per video frame)": video(fb2, jpeg),
         f"{h264_source} / before ({jpeg_flow}) (KiB per video frame)": video(fb2, before),
         f"default ({h264_source}) / before ({jpeg_flow}) (whole file)": fb2["mib_per_trial"]
@@ -338,8 +349,8 @@ def report(results: dict, synth: dict) -> tuple[str, list[Target], dict]:
         ]
     )
     targets = [
-        Target("farneback 1 worker / bare Farneback", speed(fb1, bare), 0.85, unit="x"),
-        Target("farneback 2 workers / 1 worker", speed(fb2, fb1), 1.7, unit="x"),
+        Target("farneback 1 worker / bare Farneback", speed_ratio(fb1, bare), 0.85, unit="x"),
+        Target("farneback 2 workers / 1 worker", speed_ratio(fb2, fb1), 1.7, unit="x"),
         Target("dis 2 workers", dis2["flow_fields_per_s"], 300.0, unit="flow fields/s"),
         Target("stored flow field (farneback)", fb1["kib_per_flow_field"], 60.0, at_least=False, unit="KiB"),
         Target(
@@ -350,8 +361,8 @@ def report(results: dict, synth: dict) -> tuple[str, list[Target], dict]:
             unit="KiB",
         ),
         Target(
-            f"default ({h264_source}) / before ({jpeg_flow}), farneback 2 workers, speed",
-            speed(fb2, before),
+            f"default ({h264_source}) / before ({jpeg_flow}), farneback 2 workers, speed (median of rounds)",
+            default_vs_before,
             0.9,
             unit="x",
         ),
@@ -418,6 +429,15 @@ def main(argv: list[str] | None = None) -> int:
             store = work / f"store_{case.key}"
             results["ingest"][case.key] = run_ingest(root, store, case)
             shutil.rmtree(store)
+        results["rounds"] = [speed_ratio(results["ingest"]["farneback_2"], results["ingest"]["before"])]
+        pair = {c.key: c for c in cases() if c.key in ("farneback_2", "before")}
+        for n in range(1, ROUNDS):
+            order = ("before", "farneback_2") if n % 2 else ("farneback_2", "before")
+            runs = {}
+            for key in order:
+                runs[key] = run_ingest(root, work / f"store_{key}", pair[key])
+                shutil.rmtree(work / f"store_{key}")
+            results["rounds"].append(speed_ratio(runs["farneback_2"], runs["before"]))
     text, targets, extra = report(results, synth)
     return finish(
         "ingest", text, targets, {"quick": args.quick, "set": synth, "results": results, **extra}, started

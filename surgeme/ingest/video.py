@@ -111,7 +111,7 @@ class H264Encoder:
 
     format = "h264"
     message_class = CompressedVideo
-    PRESET = "superfast"
+    PRESET = "ultrafast"
 
     def __init__(self, size: tuple[int, int], fps: float, crf: int, keyframe_every: int) -> None:
         import av  # PyAV's bundled FFmpeg has libx264; loaded only where video is encoded
