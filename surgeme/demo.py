@@ -47,7 +47,7 @@ DEFAULTS = {
 
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
-        "workdir", nargs="?", type=Path, default=Path("work/demo"), help="(default work/demo)"
+        "workdir", nargs="?", type=Path, default=Path("work/demo"), help="where the demo's files go"
     )
     parser.add_argument("--tasks", default=DEFAULTS["tasks"], help="comma-separated tasks")
     parser.add_argument("--surgeons", default=DEFAULTS["surgeons"], help="comma-separated surgeons")
