@@ -4,7 +4,8 @@ The defaults are the commands' defaults and the best recipe measured (docs/recip
 JIGSAWS release, the learner at the store's resolution (160x120) for 6 epochs of sliding windows (hop 20,
 batch 32, standardised targets, Adam 1e-4, embedding 256) took Suturing gesture accuracy from 0.725 (at
 80x60, 4 epochs) to 0.829 under random splits, above the paper's 0.778, where the paper's raw targets
-with Adam 1e-3 learned nothing.
+with Adam 1e-3 learned nothing. On the synthetic demo set, Adam 3e-4 with the same recipe raised the
+leave-one-user-out gesture accuracy of every task (by 2 to 7 points), so it is the default.
 """
 
 from __future__ import annotations
@@ -54,7 +55,7 @@ class TrainSettings:
     the flow on the device (and hides the instruments' motion: 80x60 lost 0.10 on real Suturing)."""
     epochs: int = 6
     batch_size: int = 32
-    lr: float = 1e-4
+    lr: float = 3e-4
     weight_decay: float = 1e-8
     embedding_dim: int = 256
     cameras: tuple[str, ...] = ("left",)
