@@ -8,8 +8,9 @@ Measures, in one run:
    channels-last, torch.compile (each alone) and the product's fast path (bf16 + channels-last), with
    the ratio to fp32 and the achieved GFLOP/s against the machine's fp32 and bf16 matrix peaks (FLOPs
    counted layer by layer).
-2. Whole ``surgeme train`` epochs (data wait included) and ``surgeme embed`` at 160x120 and 320x240 on a
-   synthetic store, fp32 against the default (``--precision auto``).
+2. Whole ``surgeme train`` epochs (data wait included) and ``surgeme embed`` at 160x120 and 320x240, each
+   on a synthetic store of that flow resolution (the learner at the store's size, as ``train``'s
+   default has it), fp32 against the default (``--precision auto``).
 3. Equal quality: the demo's Suturing encoder trained for the demo's epochs in fp32 and with the defaults;
    both held-out-surgeon validation losses and the gesture accuracy of both embeddings (XGBoost, random
    splits).
@@ -224,8 +225,9 @@ def make_store(
     seconds: float,
     flow: str,
     video: tuple[int, int],
+    name: str = "store",
 ) -> Path:
-    root, store = work / "jigsaws", work / "store"
+    root, store = work / "jigsaws", work / name
     settings = SynthSettings(
         tasks=("Suturing",), surgeons=surgeons, trials=trials, seconds=seconds, size=video, seed=0, workers=2
     )
@@ -240,9 +242,10 @@ def epochs_table(work: Path, quick: bool) -> tuple[str, list[dict], list[Target]
 
     Two epochs, the second one timed: the first pays for one-off set-up (oneDNN builds its kernels for
     each new batch shape on first use), which a real run of many epochs pays once."""
-    store = make_store(work, (320, 240), ("B", "C", "D"), 1, 8 if quick else 20, "dis", (320, 240))
     rows, records, targets = [], [], []
     for size in ((160, 120), (320, 240)):
+        trials = ("B", "C", "D"), 1, 8 if quick else 20
+        store = make_store(work, size, *trials, "dis", (320, 240), name=f"store-{size[0]}x{size[1]}")
         rates = {}
         for label, precision in (("fp32", "fp32"), ("default", "auto")):
             settings = TrainSettings(
