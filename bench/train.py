@@ -22,8 +22,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import multiprocessing
-import os
 import statistics
 import tempfile
 import time
@@ -33,7 +31,6 @@ import torch
 import torch.nn.functional as F
 from common import Target, finish, machine, table
 
-from surgeme import HUGE_PAGES
 from surgeme.evaluation.run import evaluate_subject, subjects_of
 from surgeme.ingest.pipeline import ingest_tree
 from surgeme.ingest.settings import IngestSettings
@@ -52,15 +49,7 @@ VARIANTS: dict[str, dict] = {
     "channels-last": {"dtype": torch.float32, "channels_last": True, "compile": False},
     "compile": {"dtype": torch.float32, "channels_last": False, "compile": True},
     "bf16 + channels-last": {"dtype": torch.bfloat16, "channels_last": True, "compile": False},
-    "bf16 + channels-last, 4 KiB pages": {
-        "dtype": torch.bfloat16,
-        "channels_last": True,
-        "compile": False,
-        "huge_pages": False,
-    },
 }
-"""Every variant but the last runs with torch's allocator on huge pages, as surgeme sets it up
-(``surgeme.HUGE_PAGES``); the last runs in a fresh process without them, to show what they bring."""
 FAST = "bf16 + channels-last"
 CASES = [((240, 320), 8), ((240, 320), 32), ((60, 80), 32)]
 """(height, width), batch: the paper's 320x240 input at batch 8 and 32, and the demo's 80x60 input."""
@@ -160,18 +149,6 @@ def measure(size: tuple[int, int], batch: int, variant: dict, seconds: float) ->
     return out
 
 
-def measure_without_huge_pages(size: tuple[int, int], batch: int, variant: dict, seconds: float) -> dict:
-    """``measure`` in a fresh process whose torch allocator uses 4 KiB pages (the setting is read once, at
-    a process's first allocation)."""
-    saved = os.environ.get(HUGE_PAGES)
-    os.environ[HUGE_PAGES] = "0"
-    try:
-        with multiprocessing.get_context("spawn").Pool(1) as pool:
-            return pool.apply(measure, (size, batch, variant, seconds))
-    finally:
-        os.environ[HUGE_PAGES] = saved or "1"
-
-
 def steps_table(quick: bool, info: dict) -> tuple[str, list[dict], list[Target]]:
     peak = peaks(info)
     rows, records, targets = [], [], []
@@ -183,8 +160,7 @@ def steps_table(quick: bool, info: dict) -> tuple[str, list[dict], list[Target]]
         for name, variant in VARIANTS.items():
             if quick and variant["compile"]:
                 continue
-            how = measure if variant.get("huge_pages", True) else measure_without_huge_pages
-            measured = how(size, batch, variant, seconds=2 if quick else 6)
+            measured = measure(size, batch, variant, seconds=2 if quick else 6)
             base = base or measured
             train_gflops = measured["train"] * train_flop / 1e9
             peak_name = "bf16" if variant["dtype"] == torch.bfloat16 else "fp32"
