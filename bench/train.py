@@ -244,8 +244,10 @@ def epochs_table(work: Path, quick: bool) -> tuple[str, list[dict], list[Target]
     each new batch shape on first use), which a real run of many epochs pays once."""
     rows, records, targets = [], [], []
     for size in ((160, 120), (320, 240)):
-        trials = ("B", "C", "D"), 1, 8 if quick else 20
-        store = make_store(work, size, *trials, "dis", (320, 240), name=f"store-{size[0]}x{size[1]}")
+        seconds = 8 if quick else 20
+        store = make_store(
+            work, size, ("B", "C", "D"), 1, seconds, "dis", (320, 240), name=f"store-{size[0]}x{size[1]}"
+        )
         rates = {}
         for label, precision in (("fp32", "fp32"), ("default", "auto")):
             settings = TrainSettings(

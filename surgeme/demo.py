@@ -107,7 +107,8 @@ class _Stages:
 
 def _fingerprint(*paths: Path) -> list[list[str]]:
     """Name and content hash of each input file: stages that rewrite an unchanged file do not count."""
-    return [[str(p), _digest(p, p.stat().st_mtime_ns, p.stat().st_size)] for p in paths]
+    stats = [(p, p.stat()) for p in paths]
+    return [[str(p), _digest(p, stat.st_mtime_ns, stat.st_size)] for p, stat in stats]
 
 
 @functools.cache
