@@ -21,6 +21,7 @@ matrix peak; the fast setting within 2% of fp32's validation loss and 2 points o
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import statistics
 import tempfile
@@ -35,6 +36,7 @@ from surgeme.evaluation.run import evaluate_subject, subjects_of
 from surgeme.ingest.pipeline import ingest_tree
 from surgeme.ingest.settings import IngestSettings
 from surgeme.learners.embed import embed
+from surgeme.learners.heap import retained_heap
 from surgeme.learners.inputs import encoder_input
 from surgeme.learners.model import FlowToKinematics
 from surgeme.learners.precision import Compute
@@ -48,8 +50,16 @@ VARIANTS: dict[str, dict] = {
     "bf16": {"dtype": torch.bfloat16, "channels_last": False, "compile": False},
     "channels-last": {"dtype": torch.float32, "channels_last": True, "compile": False},
     "compile": {"dtype": torch.float32, "channels_last": False, "compile": True},
+    "bf16 + channels-last, malloc's defaults": {
+        "dtype": torch.bfloat16,
+        "channels_last": True,
+        "compile": False,
+        "malloc_defaults": True,
+    },
     "bf16 + channels-last": {"dtype": torch.bfloat16, "channels_last": True, "compile": False},
 }
+"""Every variant runs inside ``retained_heap()``, as ``surgeme train`` and ``embed`` do, except the one
+that measures glibc malloc's defaults (a fresh mmap for every large block, page faults every step)."""
 FAST = "bf16 + channels-last"
 CASES = [((240, 320), 8), ((240, 320), 32), ((60, 80), 32)]
 """(height, width), batch: the paper's 320x240 input at batch 8 and 32, and the demo's 80x60 input."""
@@ -133,19 +143,27 @@ def measure(size: tuple[int, int], batch: int, variant: dict, seconds: float) ->
             encode(encoder_input(flow, size, compute)).float()
 
     out = {}
-    for name, action in (("train", step), ("embed", embed_batch)):
-        started = time.perf_counter()
-        action()
-        action()
-        out[f"{name}_warmup_s"] = time.perf_counter() - started
-        rates = []
-        for _ in range(3):
-            n, started = 0, time.perf_counter()
-            while n == 0 or time.perf_counter() - started < seconds:
-                action()
-                n += 1
-            rates.append(n * batch / (time.perf_counter() - started))
-        out[name] = statistics.median(rates)
+    heap = contextlib.nullcontext() if variant.get("malloc_defaults") else retained_heap()
+    with heap:
+        for name, action in (("train", step), ("embed", embed_batch)):
+            out |= _rates(name, action, batch, seconds)
+    return out
+
+
+def _rates(name: str, action, batch: int, seconds: float) -> dict[str, float]:
+    """Two warm-up calls (timed), then the median samples/s of three runs of ``seconds`` each."""
+    started = time.perf_counter()
+    action()
+    action()
+    out = {f"{name}_warmup_s": time.perf_counter() - started}
+    rates = []
+    for _ in range(3):
+        n, started = 0, time.perf_counter()
+        while n == 0 or time.perf_counter() - started < seconds:
+            action()
+            n += 1
+        rates.append(n * batch / (time.perf_counter() - started))
+    out[name] = statistics.median(rates)
     return out
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import resource
 import subprocess
 import sys
 from pathlib import Path
@@ -16,6 +17,7 @@ import torch
 from surgeme.cli import main
 from surgeme.learners.checkpoint import load_checkpoint
 from surgeme.learners.embed import embed
+from surgeme.learners.heap import retained_heap
 from surgeme.learners.inputs import encoder_input, resize_flow
 from surgeme.learners.model import FlowToKinematics
 from surgeme.learners.objectives import build_model
@@ -212,3 +214,23 @@ def test_pooling_before_relu_computes_what_relu_before_pooling_does():
     outputs = [layers(x) for layers in (ours, papers)]
     grads = [torch.autograd.grad((y**2).sum() + y.sum(), x)[0] for y in outputs]
     assert torch.equal(outputs[0], outputs[1]) and torch.equal(grads[0], grads[1])
+
+
+def _faults_touching(megabytes: int) -> int:
+    """Minor page faults while allocating, filling and freeing a block of ``megabytes``."""
+    before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+    torch.ones(megabytes << 18, dtype=torch.float32)
+    return resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before
+
+
+@pytest.mark.skipif(
+    not hasattr(os, "confstr") or "glibc" not in os.confstr("CS_GNU_LIBC_VERSION"), reason="glibc"
+)
+def test_a_retained_heap_reuses_freed_blocks_without_page_faults_and_then_restores_the_defaults():
+    pages = (64 << 20) // resource.getpagesize()
+    with retained_heap():
+        _faults_touching(64)
+        reused = _faults_touching(64)
+    fresh = _faults_touching(64)
+    assert reused < pages / 10, f"{reused} page faults re-using a freed 64 MB block"
+    assert fresh > pages / 2, f"only {fresh} page faults: freed memory stayed after the block"

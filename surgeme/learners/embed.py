@@ -21,6 +21,7 @@ from surgeme.errors import SurgemeError
 from surgeme.files import check_writable
 from surgeme.learners import distributed
 from surgeme.learners.encoder import load_encoder, read_run
+from surgeme.learners.heap import retained_heap
 from surgeme.learners.inputs import model_input
 from surgeme.learners.run_folder import CHECKPOINT
 from surgeme.learners.settings import EmbedSettings, TrainSettings
@@ -72,7 +73,8 @@ def embed(
     )
     parts = []
     steps = buffer.sampler.steps_per_epoch
-    with torch.inference_mode(), show_progress(steps, "embedding", "batches", enabled=progress) as bar:
+    progress_bar = show_progress(steps, "embedding", "batches", enabled=progress)
+    with torch.inference_mode(), retained_heap(), progress_bar as bar:
         for _ in range(steps):
             flow, _ = model_input(buffer.sample(), trained.input_hw, compute)
             with compute.autocast():

@@ -27,6 +27,7 @@ from surgeme.errors import SurgemeError
 from surgeme.files import is_temporary, remove_abandoned, write_atomic
 from surgeme.learners import distributed
 from surgeme.learners.checkpoint import load_checkpoint, rng_state, save_checkpoint, set_rng_state
+from surgeme.learners.heap import retained_heap
 from surgeme.learners.inputs import model_input
 from surgeme.learners.normalise import Standardiser
 from surgeme.learners.objectives import build_model, kinematics_shift, scores
@@ -144,7 +145,8 @@ def train(
             # steps ten times slower; flushing them to zero changes nothing that matters here.
             torch.set_flush_denormal(True)
             torch.use_deterministic_algorithms(settings.deterministic or was_deterministic, warn_only=True)
-            return _train(store, run, settings, state, process, options)
+            with retained_heap():
+                return _train(store, run, settings, state, process, options)
     finally:
         torch.set_flush_denormal(False)
         torch.use_deterministic_algorithms(was_deterministic)
