@@ -23,9 +23,11 @@ from __future__ import annotations
 import argparse
 import contextlib
 import dataclasses
+import multiprocessing
 import statistics
 import tempfile
 import time
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import torch
@@ -59,7 +61,9 @@ VARIANTS: dict[str, dict] = {
     "bf16 + channels-last": {"dtype": torch.bfloat16, "channels_last": True, "compile": False},
 }
 """Every variant runs inside ``retained_heap()``, as ``surgeme train`` and ``embed`` do, except the one
-that measures glibc malloc's defaults (a fresh mmap for every large block, page faults every step)."""
+that measures glibc malloc's defaults (a fresh mmap for every large block, page faults every step). That
+one runs in a fresh process: in a process where ``torch.compile`` had run, malloc's defaults ran as fast
+as the retained heap (40.4 against 39.3 samples/s at 320x240, batch 32), which would hide the difference."""
 FAST = "bf16 + channels-last"
 CASES = [((240, 320), 8), ((240, 320), 32), ((60, 80), 32)]
 """(height, width), batch: the paper's 320x240 input at batch 8 and 32, and the demo's 80x60 input."""
@@ -178,7 +182,13 @@ def steps_table(quick: bool, info: dict) -> tuple[str, list[dict], list[Target]]
         for name, variant in VARIANTS.items():
             if quick and variant["compile"]:
                 continue
-            measured = measure(size, batch, variant, seconds=2 if quick else 6)
+            seconds = 2 if quick else 6
+            if variant.get("malloc_defaults"):
+                spawn = multiprocessing.get_context("spawn")
+                with ProcessPoolExecutor(1, spawn, torch.set_flush_denormal, (True,)) as fresh:
+                    measured = fresh.submit(measure, size, batch, variant, seconds).result()
+            else:
+                measured = measure(size, batch, variant, seconds)
             base = base or measured
             train_gflops = measured["train"] * train_flop / 1e9
             peak_name = "bf16" if variant["dtype"] == torch.bfloat16 else "fp32"
