@@ -265,11 +265,19 @@ def make_store(
     return store
 
 
+def _embed_rate(run: Path, store: Path, out: Path) -> float:
+    """Windows/s of one ``surgeme embed`` pass over the store's sliding windows (every 5 frames)."""
+    started = time.perf_counter()
+    rows = embed(run, store, out, EmbedSettings(policy="sliding", hop=5), progress=False)
+    return len(rows) / (time.perf_counter() - started)
+
+
 def epochs_table(work: Path, quick: bool) -> tuple[str, list[dict], list[Target]]:
     """``surgeme train`` epochs and ``surgeme embed`` through the library, fp32 against the defaults.
 
     Two epochs, the second one timed: the first pays for one-off set-up (oneDNN builds its kernels for
-    each new batch shape on first use), which a real run of many epochs pays once."""
+    each new batch shape on first use), which a real run of many epochs pays once. Embedding takes the
+    faster of two passes: one pass of a few hundred windows moved by a quarter between runs."""
     rows, records, targets = [], [], []
     for size in ((160, 120), (320, 240)):
         seconds = 8 if quick else 20
@@ -291,15 +299,9 @@ def epochs_table(work: Path, quick: bool) -> tuple[str, list[dict], list[Target]
             )
             run = work / f"run-{size[0]}-{label}"
             metrics = train(store, run, settings, progress=False)
-            started = time.perf_counter()
-            rows_embedded = embed(
-                run,
-                store,
-                work / f"e-{size[0]}-{label}.parquet",
-                EmbedSettings(policy="sliding", hop=5),
-                progress=False,
+            embed_rate = max(
+                _embed_rate(run, store, work / f"e-{size[0]}-{label}-{n}.parquet") for n in range(2)
             )
-            embed_rate = len(rows_embedded) / (time.perf_counter() - started)
             rates[label] = (
                 float(metrics.iloc[-1]["samples_per_second"]),
                 embed_rate,
@@ -332,6 +334,13 @@ def epochs_table(work: Path, quick: bool) -> tuple[str, list[dict], list[Target]
     return table(header, rows), records, targets
 
 
+QUALITY_WINDOWS = EmbedSettings(policy="sliding", hop=10)
+"""The quality check's windows. On the 127 segment windows of the demo's Suturing, the random-split
+accuracies of fp32 and bf16 encoders differed by 7 points in each of two seeds (and two fp32 seeds by 5),
+more than a 2-point target can resolve; on sliding windows every 10 frames (1,722) the same encoders
+differed by 0.5 and 2.4 points."""
+
+
 def quality_table(work: Path, quick: bool) -> tuple[str, list[dict], list[Target]]:
     """The demo's Suturing encoder (train's defaults on the demo's store) in fp32 and with the default
     precision: validation loss and gesture accuracy."""
@@ -360,17 +369,27 @@ def quality_table(work: Path, quick: bool) -> tuple[str, list[dict], list[Target
         metrics = train(store, run, settings, progress=False)
         seconds_taken = time.perf_counter() - started
         table_path = work / f"quality-{label}.parquet"
-        embed(run, store, table_path, progress=False)
+        embed(run, store, table_path, QUALITY_WINDOWS, progress=False)
         frame, features, _ = read_embeddings(table_path)
         (subject,) = subjects_of(str(table_path), frame, features)
-        result = evaluate_subject(
-            subject, "gesture", "random", {"n_estimators": DEFAULTS["trees"], "random_state": 0}
+        accuracy, louo = (
+            evaluate_subject(
+                subject, "gesture", protocol, {"n_estimators": DEFAULTS["trees"], "random_state": 0}
+            )["metrics"]["accuracy"]["mean"]
+            for protocol in ("random", "louo")
         )
-        accuracy = result["metrics"]["accuracy"]["mean"]
         last = metrics.iloc[-1]
         results[label] = (float(last["val_loss"]), float(last["trivial_val_loss"]), accuracy)
         rows.append(
-            [label, float(last["val_loss"]), float(last["trivial_val_loss"]), accuracy, seconds_taken]
+            [
+                label,
+                float(last["val_loss"]),
+                float(last["trivial_val_loss"]),
+                accuracy,
+                louo,
+                len(frame),
+                seconds_taken,
+            ]
         )
         records.append(
             {
@@ -378,6 +397,8 @@ def quality_table(work: Path, quick: bool) -> tuple[str, list[dict], list[Target
                 "val_loss": float(last["val_loss"]),
                 "trivial_val_loss": float(last["trivial_val_loss"]),
                 "gesture_accuracy_random": accuracy,
+                "gesture_accuracy_louo": louo,
+                "windows": len(frame),
                 "train_seconds": seconds_taken,
             }
         )
@@ -391,7 +412,15 @@ def quality_table(work: Path, quick: bool) -> tuple[str, list[dict], list[Target
         ),
         Target("gesture accuracy, default minus fp32 (points)", (acc32 - acc) * 100, 2.0, at_least=False),
     ]
-    header = ["setting", "validation loss", "trivial", "gesture accuracy (random splits)", "train s"]
+    header = [
+        "setting",
+        "validation loss",
+        "trivial",
+        "gesture accuracy (random splits)",
+        "gesture accuracy (LOUO)",
+        "windows",
+        "train s",
+    ]
     return table(header, rows), records, targets
 
 
