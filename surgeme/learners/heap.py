@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
-import ctypes.util
+import functools
 from collections.abc import Iterator
 
 # mallopt parameters (malloc.h) and glibc's defaults for them.
@@ -23,9 +23,12 @@ _DEFAULT_TRIM_THRESHOLD, _DEFAULT_MMAP_MAX = 128 * 1024, 65536
 _NEVER_TRIM = -1  # mallopt(3): "setting M_TRIM_THRESHOLD to -1 disables trimming completely"
 
 
+@functools.cache
 def _glibc() -> ctypes.CDLL | None:
+    """The C library already loaded into the process, if it is glibc (found without a subprocess, which
+    ``ctypes.util.find_library`` would start on every call)."""
     try:
-        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
+        libc = ctypes.CDLL(None)
         libc.gnu_get_libc_version  # noqa: B018  (only glibc has it; AttributeError elsewhere)
     except (OSError, AttributeError):
         return None
