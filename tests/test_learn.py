@@ -17,7 +17,6 @@ import torch
 from surgeme.cli import main
 from surgeme.learners.checkpoint import load_checkpoint
 from surgeme.learners.embed import embed
-from surgeme.learners.heap import retained_heap
 from surgeme.learners.inputs import encoder_input, resize_flow
 from surgeme.learners.model import FlowToKinematics
 from surgeme.learners.objectives import build_model
@@ -216,21 +215,32 @@ def test_pooling_before_relu_computes_what_relu_before_pooling_does():
     assert torch.equal(outputs[0], outputs[1]) and torch.equal(grads[0], grads[1])
 
 
-def _faults_touching(megabytes: int) -> int:
-    """Minor page faults while allocating, filling and freeing a block of ``megabytes``."""
+_FAULTS = """
+import resource, torch
+from surgeme.learners.heap import retained_heap
+
+def faults(megabytes):
     before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
-    torch.ones(megabytes << 18, dtype=torch.float32)
+    torch.ones(megabytes << 18, dtype=torch.float32)  # allocated, filled and freed
     return resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before
+
+with retained_heap():
+    faults(64)
+    reused = faults(60)
+print(reused, faults(64))
+"""
 
 
 @pytest.mark.skipif(
     not hasattr(os, "confstr") or "glibc" not in os.confstr("CS_GNU_LIBC_VERSION"), reason="glibc"
 )
 def test_a_retained_heap_reuses_freed_blocks_without_page_faults_and_then_restores_the_defaults():
+    # In a fresh process: in one with a history, malloc's best fit may place the block in another free
+    # block whose pages an earlier malloc_trim returned. The block re-used is a little smaller than the
+    # one freed because torch asks for 64-byte aligned memory, which glibc serves only from a free block
+    # with room to spare.
+    done = subprocess.run([sys.executable, "-c", _FAULTS], capture_output=True, text=True, check=True)
+    reused, fresh = map(int, done.stdout.split())
     pages = (64 << 20) // resource.getpagesize()
-    with retained_heap():
-        _faults_touching(64)
-        reused = _faults_touching(64)
-    fresh = _faults_touching(64)
     assert reused < pages / 10, f"{reused} page faults re-using a freed 64 MB block"
     assert fresh > pages / 2, f"only {fresh} page faults: freed memory stayed after the block"
