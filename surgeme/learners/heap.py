@@ -5,8 +5,10 @@ in bf16, the first convolution's output and its gradient over 100 MB each). glib
 block over its mmap threshold with a fresh ``mmap`` and returns it with ``munmap`` when freed, so each
 step touches that memory anew and the kernel zero-fills it page by page: on a 2-core Xeon the page
 faults took a fifth of a 320x240 step (docs/benchmarks.md). Inside ``retained_heap()`` malloc takes
-every block from its heap and keeps what is freed there for the next step; what the process holds
-stays at its peak until the block ends, when the defaults come back and the free memory is returned.
+every block from its heap and keeps what is freed there for the next step. The price is memory: what
+the process holds grows to its peak plus the heap's fragmentation and stays there until the block ends,
+when the defaults come back and the free memory is returned (a 320x240 step at batch 32 settled at
+2.9 GB resident against about 1.8 GB, 160x120 at 1.14 GB against about 1.0 GB).
 Outside glibc (macOS, musl) this does nothing.
 """
 
