@@ -10,6 +10,7 @@ import pytest
 from surgeme.cli import main
 from surgeme.errors import SurgemeError
 from surgeme.experiment.plan import read_plan
+from surgeme.experiment.run import paired
 
 pytest_plugins = ["tests.test_store_fixtures"]  # the tiny_store fixture
 
@@ -69,6 +70,10 @@ def test_an_experiment_ranks_its_recipes_and_resumes(tiny_store, tmp_path, capsy
     assert louo == sorted(louo, reverse=True) and all(0 <= v <= 1 for v in louo)
     recipes = [row for row in ranking if row["kind"] == "recipe"]
     assert all(row["train_seconds"] > 0 and row["samples_per_second"] > 0 for row in recipes)
+    versus = {row["recipe"]: row["louo_versus_first"] for row in ranking}
+    assert versus.pop("small") is None  # the plan's first recipe is the reference
+    for v in versus.values():
+        assert v["folds"] >= 2 and v["higher"] + v["same"] + v["lower"] == v["folds"]
     markdown = (out / "report.md").read_text()
     assert "## Recipes ranked" in markdown and "| 1 |" in markdown
     assert (out / "evaluation" / "report.html").is_file()
@@ -84,3 +89,14 @@ def test_an_experiment_ranks_its_recipes_and_resumes(tiny_store, tmp_path, capsy
     again = mtimes("runs/*/checkpoint.pt") | mtimes("embeddings/*.parquet")
     assert {k: again[k] for k in done} == done  # the finished recipes are reused, only the new one runs
     assert len(json.loads((out / "experiment.json").read_text())["ranking"]) == 7
+
+
+def test_recipes_are_compared_surgeon_by_surgeon_over_the_folds_both_have():
+    ours = {("SU", "B"): 0.6, ("SU", "C"): 0.5, ("KT", "B"): 0.7}
+    reference = {("SU", "B"): 0.5, ("SU", "C"): 0.5, ("KT", "B"): 0.6, ("KT", "C"): 0.9}
+    difference = paired(ours, reference)
+    counts = [difference[k] for k in ("higher", "same", "lower", "folds")]
+    assert counts == [2, 1, 0, 3]
+    assert difference["mean"] == pytest.approx(0.2 / 3)
+    assert difference["standard_error"] == pytest.approx((1 / 300) ** 0.5 / 3**0.5)
+    assert paired({("SU", "B"): 0.6}, reference) is None  # one common fold says nothing about spread

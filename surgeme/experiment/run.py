@@ -64,19 +64,61 @@ def _accuracy(result: dict | None) -> float:
     return result["metrics"]["accuracy"]["mean"] if result and result["status"] == "ok" else math.nan
 
 
+def _selected(results: list[dict], source: str | None, representation: str, protocol: str) -> list[dict]:
+    """The in-task gesture results of one table (every table when ``source`` is None) and representation."""
+    return [
+        r
+        for r in results
+        if r["target"] == "gesture" and r["protocol"] == protocol and r["kind"] == "in-task"
+        and r["representation"] == representation and (source is None or r["source"] == source)
+    ]  # fmt: skip
+
+
+def _fold_accuracies(results: list[dict]) -> dict[tuple[str, str], float]:
+    """Accuracy of every scored fold, by (task, fold): under LOUO a fold is a held-out surgeon, the same
+    for every table of the run, so two recipes can be compared surgeon by surgeon."""
+    return {
+        (r["task"], fold["name"]): fold["metrics"]["accuracy"]
+        for r in results
+        if r["status"] == "ok"
+        for fold in r["folds"]
+        if "metrics" in fold
+    }
+
+
+def paired(ours: dict[tuple[str, str], float], reference: dict[tuple[str, str], float]) -> dict | None:
+    """Fold-by-fold difference from the reference over the folds both have: mean, its standard error
+    and how many folds were higher, the same and lower. Recipes that differ by less than the fold
+    spread can still differ consistently surgeon by surgeon; this says whether they do."""
+    common = sorted(set(ours) & set(reference))
+    if len(common) < 2:
+        return None
+    differences = [ours[k] - reference[k] for k in common]
+    mean = sum(differences) / len(differences)
+    variance = sum((d - mean) ** 2 for d in differences) / (len(differences) - 1)
+    return {
+        "mean": mean,
+        "standard_error": math.sqrt(variance / len(differences)),
+        "higher": sum(d > 0 for d in differences),
+        "same": sum(d == 0 for d in differences),
+        "lower": sum(d < 0 for d in differences),
+        "folds": len(differences),
+    }
+
+
 def ranking(plan: Plan, results: list[dict], tasks: list[str], sources: dict[str, str]) -> list[dict]:
     """One row per recipe (and its untrained twin), plus the kinematics baseline: accuracy per task under
-    LOUO and random splits, their means, and the cost, best LOUO gesture accuracy first."""
+    LOUO and random splits, their means, the LOUO difference from the plan's first recipe paired by
+    held-out surgeon, and the cost, best LOUO gesture accuracy first."""
     rows = []
 
     def accuracies(source: str | None, representation: str, protocol: str) -> dict[str, float]:
-        found = {}
-        for r in results:
-            if r["target"] != "gesture" or r["protocol"] != protocol or r["kind"] != "in-task":
-                continue
-            if r["representation"] == representation and (source is None or r["source"] == source):
-                found[r["task"]] = _accuracy(r)
-        return found
+        return {r["task"]: _accuracy(r) for r in _selected(results, source, representation, protocol)}
+
+    reference = _fold_accuracies(_selected(results, sources[plan.recipes[0].name], "learned", "louo"))
+
+    def versus(source: str | None, representation: str) -> dict | None:
+        return paired(_fold_accuracies(_selected(results, source, representation, "louo")), reference)
 
     for recipe in plan.recipes:
         metrics = read_metrics(Path(sources["runs"]) / recipe.name)
@@ -89,6 +131,7 @@ def ranking(plan: Plan, results: list[dict], tasks: list[str], sources: dict[str
                 accuracies(source, representation, "random"),
             )
             learned = representation == "learned"
+            first = learned and recipe is plan.recipes[0]
             rows.append(
                 {
                     "recipe": recipe.name if learned else f"{recipe.name} (untrained)",
@@ -97,6 +140,7 @@ def ranking(plan: Plan, results: list[dict], tasks: list[str], sources: dict[str
                     "random": rand,
                     "louo_mean": _mean(louo.values()),
                     "random_mean": _mean(rand.values()),
+                    "louo_versus_first": None if first else versus(source, representation),
                     "train_seconds": float(metrics["seconds"].sum()) if learned else None,
                     "samples_per_second": float(metrics["samples_per_second"].iloc[-1]) if learned else None,
                     "val_loss": float(metrics["val_loss"].iloc[-1]) if learned else None,
@@ -108,6 +152,7 @@ def ranking(plan: Plan, results: list[dict], tasks: list[str], sources: dict[str
     if louo:
         rows.append({"recipe": "raw kinematics", "kind": "baseline", "louo": louo, "random": rand,
                      "louo_mean": _mean(louo.values()), "random_mean": _mean(rand.values()),
+                     "louo_versus_first": versus(None, "kinematics"),
                      "train_seconds": None, "samples_per_second": None, "val_loss": None,
                      "trivial_val_loss": None, "settings": None})  # fmt: skip
     rows.sort(key=lambda r: -r["louo_mean"] if not math.isnan(r["louo_mean"]) else math.inf)
@@ -125,7 +170,9 @@ def _number(value: float | None, digits: int = 3) -> str:
 
 def blocks(plan: Plan, rows: list[dict], tasks: list[str]) -> list:
     names = [TASK_SHORT.get(t, t) for t in tasks]
-    header = ["Rank", "Recipe", "LOUO gesture (mean)", *(f"LOUO {n}" for n in names), "Random (mean)",
+    first = plan.recipes[0].name
+    header = ["Rank", "Recipe", "LOUO gesture (mean)", *(f"LOUO {n}" for n in names),
+              f"LOUO minus {first}, paired (higher / same / lower)", "Random (mean)",
               "Validation / trivial loss", "Train s", "Samples/s"]  # fmt: skip
     table = []
     for rank, row in enumerate(rows, start=1):
@@ -134,7 +181,8 @@ def blocks(plan: Plan, rows: list[dict], tasks: list[str]) -> list:
             loss = _number(row["val_loss"] / row["trivial_val_loss"])
         per_task = [_number(row["louo"].get(t)) for t in tasks]
         cost = [_number(row["train_seconds"], 0), _number(row["samples_per_second"], 1)]
-        table.append([str(rank), row["recipe"], _number(row["louo_mean"]), *per_task,
+        versus = _versus(row["louo_versus_first"])
+        table.append([str(rank), row["recipe"], _number(row["louo_mean"]), *per_task, versus,
                       _number(row["random_mean"]), loss, *cost])  # fmt: skip
     settings = [
         [r.name, ", ".join(f"{k}={v}" for k, v in _changed(r).items()) or "defaults"] for r in plan.recipes
@@ -148,8 +196,12 @@ def blocks(plan: Plan, rows: list[dict], tasks: list[str]) -> list:
                 "windows of every task, and XGBoost measured what the embeddings know; its untrained twin "
                 "(same architecture and seed, no training) and the raw kinematics are the baselines. "
                 "Ranked by leave-one-user-out gesture accuracy (mean over tasks): the honest number for "
-                "new surgeons. Validation / trivial is the learner's held-out-surgeon loss as a share of "
-                "the trivial predictor's (below 1: it learned something that carries over)."
+                f"new surgeons. Beside it, each row's difference from {first} held-out surgeon by held-out "
+                "surgeon (every task's folds pooled): the mean, its standard error and the folds where "
+                "the row was higher, the same and lower. A difference within about two standard errors "
+                "is not a ranking the set can resolve. Validation / trivial is the learner's "
+                "held-out-surgeon loss as a share of the trivial predictor's (below 1: it learned "
+                "something that carries over)."
             ),
             report.Heading("Recipes ranked"),
             report.Table(header, table),
@@ -161,6 +213,13 @@ def blocks(plan: Plan, rows: list[dict], tasks: list[str]) -> list:
             ),
         ]
     )
+
+
+def _versus(difference: dict | None) -> str:
+    if difference is None:
+        return "—"
+    counts = f"{difference['higher']} / {difference['same']} / {difference['lower']}"
+    return f"{difference['mean']:+.3f} ± {difference['standard_error']:.3f} ({counts})"
 
 
 def _changed(recipe: Recipe) -> dict:
