@@ -2,9 +2,12 @@
 
 The scene is a textured, lit work surface with a practice pad (drawn once per camera and trial: a
 world-space texture warped onto the image by the plane's homography), and two instruments drawn per
-frame: a dark shaft from each patient-side tip towards its remote centre of motion (so it enters from
-the left or right image edge), a dark clevis at the tip and two jaws opening with the gripper angle.
-The tools' motion in the image is therefore the kinematics' motion, and nothing else moves.
+frame, each shaped like an 8 mm EndoWrist instrument: a dark shaft from its remote centre of motion
+(so it enters from the left or right image edge) to the wrist's pitch joint, a metal wrist link bent
+between the shaft and the jaws, with the yaw pin showing which way the tool is rolled, a dark clevis at
+the tip and two metal jaws opening with the gripper angle. The wrist's orientation (the kinematics'
+rotation matrix) therefore shows as the link's bend, the pin and the jaws, as it does through a real
+endoscope; the tools' motion in the image is the kinematics' motion, and nothing else moves.
 """
 
 from __future__ import annotations
@@ -20,18 +23,22 @@ from surgeme import rig
 from surgeme.synth.motion import OPEN, RCM, Kinematics
 from surgeme.synth.scene import Scene
 
-SHAFT_RADIUS = 0.003
-JAW_LENGTH = 0.009
+SHAFT_RADIUS = 0.004
+WRIST_LINK = 0.0091
+JAW_LENGTH = 0.0102
+"""Radius of an 8 mm instrument's shaft, the EndoWrist's pitch-to-yaw link and its jaws (m; the da Vinci
+Research Kit's published PSM tool dimensions)."""
 MAX_JAW_HALF_ANGLE = 0.35
 """Half-opening of the jaws (rad) at the open gripper angle (motion.OPEN)."""
 GRIP_CLOSED = -1.0
 """Gripper angle (rad) at which the drawn jaws are shut; they open linearly from there up to motion.OPEN."""
 
-_SHAFT, _HIGHLIGHT, _BAND, _WRIST, _JAW = (
+_SHAFT, _HIGHLIGHT, _BAND, _WRIST, _LINK, _JAW = (
     (58, 56, 54),
     (96, 94, 92),
     (120, 124, 128),
     (34, 34, 36),
+    (132, 134, 140),
     (150, 150, 155),
 )
 
@@ -153,25 +160,36 @@ def _quads(a: np.ndarray, b: np.ndarray, ra: np.ndarray, rb: np.ndarray, offset:
 def _tool(
     kinematics: Kinematics, camera: Camera, hand: int
 ) -> tuple[list[tuple[np.ndarray, Colour]], np.ndarray]:
-    """One instrument over all frames: its polygons in drawing order, then its clevis (x, y, radius)."""
+    """One instrument over all frames: its polygons in drawing order, then its clevis and yaw pin
+    (x, y, radius), shape (frames, 2, 3)."""
     tip = kinematics.position[:, hand]
     rotation = kinematics.rotation[:, hand]
-    axis = RCM[hand] - tip
+    jaws = rotation[:, :, 2]
+    # The wrist bends half-way at each of its two joints: its link lies between the shaft and the jaws.
+    towards_tip = tip - RCM[hand]
+    towards_tip /= np.linalg.norm(towards_tip, axis=1, keepdims=True)
+    link = towards_tip + jaws
+    norm = np.linalg.norm(link, axis=1, keepdims=True)
+    link = np.where(norm > 1e-6, link / np.maximum(norm, 1e-12), towards_tip)
+    pitch = tip - WRIST_LINK * link
+    axis = RCM[hand] - pitch
     axis /= np.linalg.norm(axis, axis=1, keepdims=True)
     # Shaft up to where it has surely left the image, but not so close to the camera that it degenerates.
     length = np.full(len(tip), 0.12)
     for _ in range(10):
-        length = np.where(camera.to_camera(tip + length[:, None] * axis)[:, 2] < 0.03, 0.8 * length, length)
-    along = np.stack([np.zeros_like(length), np.full_like(length, 0.004), np.full_like(length, 0.015),
-                      np.full_like(length, 0.02), length], axis=1)  # fmt: skip
-    points = tip[:, None] + along[..., None] * axis[:, None]
+        length = np.where(camera.to_camera(pitch + length[:, None] * axis)[:, 2] < 0.03, 0.8 * length, length)
+    along = np.stack([np.zeros_like(length), np.full_like(length, 0.008), np.full_like(length, 0.013),
+                      length], axis=1)  # fmt: skip
+    pin = (tip + pitch) / 2 + 0.55 * SHAFT_RADIUS * rotation[:, :, 0]  # on the link's side: the roll
+    shaft = pitch[:, None] + along[..., None] * axis[:, None]
+    points = np.concatenate([tip[:, None], shaft, pin[:, None]], axis=1)
     pixels = camera.project(points)
     f = camera.K[0, 0]
     radius = f * SHAFT_RADIUS / camera.to_camera(points)[..., 2]
     half = MAX_JAW_HALF_ANGLE * np.clip(
         (kinematics.gripper[:, hand] - GRIP_CLOSED) / (OPEN - GRIP_CLOSED), 0, 1
     )
-    jaw = 0.8 / 3 * radius[:, 0]  # 0.8 mm jaws
+    jaw = 0.8 / 4 * radius[:, 0]  # 0.8 mm jaws
     shapes = [
         (_quads(pixels[:, 1], pixels[:, 4], radius[:, 1], radius[:, 4]), _SHAFT),
         (_quads(pixels[:, 2], pixels[:, 3], radius[:, 2], radius[:, 3]), _BAND),
@@ -179,16 +197,15 @@ def _tool(
             _quads(pixels[:, 1], pixels[:, 4], 0.18 * radius[:, 1], 0.18 * radius[:, 4], offset=2.5),
             _HIGHLIGHT,
         ),
+        (_quads(pixels[:, 1], pixels[:, 0], 0.8 * radius[:, 1], 0.7 * radius[:, 0]), _LINK),
     ]
     for sign in (1.0, -1.0):
-        direction = (
-            np.cos(half)[:, None] * rotation[:, :, 2] + sign * np.sin(half)[:, None] * rotation[:, :, 1]
-        )
+        direction = np.cos(half)[:, None] * jaws + sign * np.sin(half)[:, None] * rotation[:, :, 1]
         end = camera.project(tip + JAW_LENGTH * direction)
         shapes.append((_quads(pixels[:, 0], end, jaw, 0.6 * jaw), _JAW))
-    shapes.append((_quads(pixels[:, 0], pixels[:, 1], 0.85 * radius[:, 0], 0.85 * radius[:, 1]), _WRIST))
-    clevis = np.round(np.column_stack([pixels[:, 0], 0.7 * radius[:, 0]]) * (1 << _SHIFT)).astype(np.int32)
-    return shapes, clevis
+    circles = np.stack([np.column_stack([pixels[:, k], r * radius[:, k]]) for k, r in ((0, 0.55), (5, 0.2))])
+    circles = circles.transpose(1, 0, 2)
+    return shapes, np.round(circles * (1 << _SHIFT)).astype(np.int32)
 
 
 def frames(
@@ -205,9 +222,9 @@ def frames(
         if extras:
             extras.draw_props(image, i)
         for hand in np.argsort(-depth[i]):
-            shapes, clevis = tools[hand]
+            shapes, circles = tools[hand]
             for corners, colour in shapes:
                 cv2.fillConvexPoly(image, corners[i], colour, cv2.LINE_AA, _SHIFT)
-            x, y, r = (int(v) for v in clevis[i])
-            cv2.circle(image, (x, y), r, _WRIST, -1, cv2.LINE_AA, _SHIFT)
+            for x, y, r in circles[i].tolist():
+                cv2.circle(image, (x, y), r, _WRIST, -1, cv2.LINE_AA, _SHIFT)
         yield extras.finish(image, i) if extras else image
