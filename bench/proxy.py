@@ -1,6 +1,6 @@
 """Does the synthetic set rank recipes the way the real release does? Synthetic against real, side by side.
 
-    .venv/bin/python bench/proxy.py [--quick] [--trials N] [--seconds S]
+    .venv/bin/python bench/proxy.py [--quick] [--trials N] [--seconds S] [--jitter J] [--technique T]
 
 Builds a small synthetic set per task (8 surgeons, release-like 640x480 video; see ``--trials`` and
 ``--seconds``), ingests it as the real release was measured (flow at 160x120, Farneback), and measures with
@@ -31,7 +31,7 @@ from surgeme.learners.embed import embed
 from surgeme.learners.settings import EmbedSettings, TrainSettings
 from surgeme.learners.train import train
 from surgeme.store import open_store, read_embeddings
-from surgeme.synth import SynthSettings, generate
+from surgeme.synth import Knobs, SynthSettings, generate
 from surgeme.vocabulary import SURGEONS, TASK_SHORT, TASKS
 
 REAL: dict[str, dict[str, float]] = {
@@ -102,6 +102,9 @@ def main() -> int:
     parser.add_argument("--trials", type=int, default=2, help="trials per surgeon")
     parser.add_argument("--seconds", type=float, default=40, help="an expert's trial length")
     parser.add_argument("--trees", type=int, default=60, help="XGBoost boosting rounds")
+    knobs = Knobs()
+    parser.add_argument("--jitter", type=float, default=knobs.jitter, help="synth --jitter")
+    parser.add_argument("--technique", type=float, default=knobs.technique, help="synth --technique")
     args = parser.parse_args()
     started = time.perf_counter()
     tasks = ("Suturing",) if args.quick else TASKS
@@ -119,6 +122,7 @@ def main() -> int:
             seed=0,
             workers=2,
             quirks=False,
+            knobs=Knobs(jitter=args.jitter, technique=args.technique),
         )
         generate(root, settings, progress=False)
         report = ingest_tree(root, store, IngestSettings(size=(160, 120), workers=2), progress=False)
@@ -179,6 +183,8 @@ def main() -> int:
         "quick": args.quick,
         "trials": args.trials,
         "seconds": args.seconds,
+        "jitter": args.jitter,
+        "technique": args.technique,
     }
     return finish("proxy", text, targets, data, started)
 

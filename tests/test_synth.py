@@ -16,7 +16,7 @@ from surgeme.errors import SurgemeError
 from surgeme.ingest.jigsaws import discover, read_kinematics, read_transcription
 from surgeme.synth import Knobs, SynthReport, layout, render
 from surgeme.synth.grammar import plan_trial
-from surgeme.synth.motion import angular_velocity
+from surgeme.synth.motion import TECHNIQUE_PATH, TECHNIQUE_TURN, Style, angular_velocity, simulate, technique
 from surgeme.vocabulary import KINEMATICS_COLUMNS, SURGEONS, TASK_GESTURES, TASKS
 from tests.synthetic import make_tree
 
@@ -432,3 +432,30 @@ def test_the_scene_has_a_suture_and_needle_and_the_camera_is_not_perfectly_still
     still = [np.abs(a.astype(int) - b).mean() for a, b in itertools.pairwise(ours[:8])]
     assert min(still) > 0.5  # sensor noise and flicker: no two frames are identical
     assert np.abs(bare[1].astype(int) - bare[0]).mean() < 0.5 * min(still)
+
+
+def test_a_surgeons_technique_is_their_own_and_the_same_in_every_trial() -> None:
+    surgeons = [Style.draw(np.random.default_rng(k), Knobs()) for k in range(2)]
+    one = technique(surgeons[0], "Suturing", "G3", 1, 0, False, 1.0)
+    assert np.array_equal(one, technique(surgeons[0], "Suturing", "G3", 1, 0, False, 1.0))
+    assert not np.allclose(one, technique(surgeons[1], "Suturing", "G3", 1, 0, False, 1.0))
+    assert not np.allclose(one, technique(surgeons[0], "Suturing", "G4", 1, 0, False, 1.0))
+    assert not technique(surgeons[0], "Suturing", "G3", 1, 0, False, 0.0).any()
+    many = np.array([
+        technique(surgeon, task, f"G{g}", hand, key, turn, 1.0)
+        for surgeon in surgeons for task in TASKS for g in range(1, 16) for hand in (0, 1)
+        for key in range(3) for turn in (False, True)
+    ]).reshape(-1, 2, 3)  # fmt: skip
+    assert 0.8 < many[:, 0].std() / TECHNIQUE_PATH < 1.2 and 0.8 < many[:, 1].std() / TECHNIQUE_TURN < 1.2
+
+
+def test_technique_changes_the_motion_only_when_asked() -> None:
+    style = Style.draw(np.random.default_rng(0), Knobs())
+    plan = plan_trial("Suturing", "E", 20, style.speed, np.random.default_rng(1))
+
+    def motion(knobs: Knobs) -> np.ndarray:
+        return simulate("Suturing", plan, "E", style, plan.n_frames, np.random.default_rng(2), knobs).position
+
+    assert np.array_equal(motion(Knobs()), motion(Knobs(technique=0.0)))
+    moved = np.linalg.norm(motion(Knobs(technique=1.0)) - motion(Knobs()), axis=-1)
+    assert 0.002 < np.median(moved) < 0.05  # metres: a 12 mm spread per waypoint

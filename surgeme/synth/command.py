@@ -58,6 +58,12 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--jitter", type=float, default=knobs.jitter, help="scale of per-gesture noise (1: calibrated)"
     )
+    parser.add_argument(
+        "--technique",
+        type=float,
+        default=knobs.technique,
+        help="scale of each surgeon's own way of doing every gesture (1: 12 mm and 0.7 rad; off by default)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -71,7 +77,7 @@ def run(args: argparse.Namespace) -> int:
         size=args.size,
         seed=args.seed,
         quirks=QUIRKS[args.quirks],
-        knobs=replace(Knobs(), style=args.style, jitter=args.jitter),
+        knobs=replace(Knobs(), style=args.style, jitter=args.jitter, technique=args.technique),
         workers=args.workers,
     )
     report = generate(args.out, settings, progress=not args.quiet)

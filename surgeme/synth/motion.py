@@ -6,8 +6,9 @@ image's right, y away from the camera, z up. Patient-side tool tips (PSM) are wr
 Each gesture is a distinct motion of the two tips: per hand, waypoints reached by minimum-jerk moves,
 wrist turns (rotation vectors in the tool frame) and a gripper open/close pattern, all over the
 gesture's progress 0..1 (see ``GESTURE_MOVES``). Variability, so that gestures are learnable and not
-trivial: per-surgeon style (workspace rotation and offset, amplitude, speed), per-instance waypoint
-jitter, slow drift, and skill: novices hesitate (the progress stalls), overshoot and correct (longer
+trivial: per-surgeon style (workspace rotation and offset, amplitude, speed), optionally a
+per-surgeon technique (``Knobs.technique``: the surgeon's own way of doing each gesture), per-instance
+waypoint jitter, slow drift, and skill: novices hesitate (the progress stalls), overshoot and correct (longer
 paths) and tremble (small high-frequency motion); experts move in one smooth stroke.
 
 Masters (MTML/MTMR) follow the patient side with motion scaling: master displacement is
@@ -156,6 +157,8 @@ class Style:
     speed: float
     grip_offset: float
     """The surgeon's habitual jaw angle offset (rad): how wide "open" and how tight "hold" are."""
+    technique: int = 0
+    """Seed of the surgeon's own way of doing each gesture (see ``technique``)."""
 
     @classmethod
     def draw(cls, rng: np.random.Generator, knobs: Knobs) -> Style:
@@ -166,7 +169,28 @@ class Style:
             amplitude=float(np.exp(rng.normal(0.0, 0.1 * k))),
             speed=float(np.exp(rng.normal(0.0, 0.08 * k))),
             grip_offset=float(rng.normal(0.0, 0.12 * k)),
+            technique=int(rng.integers(2**62)),
         )
+
+
+TECHNIQUE_PATH = 0.012
+TECHNIQUE_TURN = 0.7
+"""Spread (m, rad) of a surgeon's fixed deviation from each gesture's waypoints and wrist turns at
+``Knobs.technique`` 1."""
+
+
+def technique(
+    style: Style, task: str, gesture: str, hand: int, key: int, turn: bool, scale: float
+) -> np.ndarray:
+    """The surgeon's fixed deviation (3,) of one waypoint (or wrist turn) of one gesture: the same in
+    every trial of the surgeon, drawn independently for every surgeon. A surgeon's style moves the whole
+    workspace, which a classifier learns away; a different way of doing a gesture is what a new surgeon
+    costs it on the release (docs/recipes.md)."""
+    if scale == 0:
+        return np.zeros(3)
+    entropy = [style.technique, sum(map(ord, task)), int(gesture[1:]), hand, key, int(turn)]
+    spread = (TECHNIQUE_TURN if turn else TECHNIQUE_PATH) * scale
+    return np.random.default_rng(entropy).normal(0.0, spread, 3)
 
 
 _SKILL: dict[str, tuple[float, float, float, float]] = {
@@ -346,8 +370,9 @@ def simulate(
         s = _progress(n, pause_rate * knobs.hesitation, rng)
         for hand, move in enumerate(moves[gesture]):
             keys, previous = [], state[0][hand]
-            for at, target in move.path:
+            for key, (at, target) in enumerate(move.path):
                 point = style.amplitude * (np.array(target) + shift) + rng.normal(0, 0.002 * knobs.jitter, 3)
+                point += technique(style, task, gesture, hand, key, False, knobs.technique)
                 if rng.random() < overshoot_p:  # novice-like: overshoot, then correct
                     over = point + overshoot * (point - previous) + rng.normal(0, 0.001, 3)
                     keys.append((at - 0.3 * (at - (keys[-1][0] if keys else 0.0)), over))
@@ -355,7 +380,11 @@ def simulate(
                 previous = point
             keys = _adjustments(state[0][hand], keys, n, 0.007 if move.path else 0.0045, knobs, rng)
             pos[frame : frame + n, hand] = _through(state[0][hand], keys, s)
-            turns = [(at, np.array(v) + rng.normal(0, 0.2 * knobs.jitter, 3)) for at, v in move.turn]
+            turns = [
+                (at, np.array(v) + rng.normal(0, 0.2 * knobs.jitter, 3)
+                 + technique(style, task, gesture, hand, key, True, knobs.technique))
+                for key, (at, v) in enumerate(move.turn)
+            ]  # fmt: skip
             turn[frame : frame + n, hand] = _through(state[1][hand], turns, s)
             grips = _grip_keys(move.grip, style, knobs, rng)
             grip[frame : frame + n, hand] = _through(np.array(state[2][hand]), grips, s)

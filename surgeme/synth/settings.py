@@ -21,6 +21,10 @@ class Knobs:
 
     style: float = 1.0
     """Per-surgeon differences: workspace rotation and offset, amplitude and speed spread."""
+    technique: float = 0.0
+    """Per-surgeon way of doing each gesture: a fixed deviation of its waypoints (12 mm) and wrist turns
+    (0.7 rad), the same in all the surgeon's trials. Off by default until it is calibrated against the
+    release through the whole proxy (docs/recipes.md has what it does to the raw kinematics)."""
     jitter: float = 1.0
     """Per-gesture-instance waypoint noise (2 mm), wrist-turn noise (0.2 rad), jaw angle and timing
     noise (0.2 rad, 8%) and slow drift (0.6 mm)."""
@@ -82,4 +86,4 @@ class SynthSettings:
         if self.workers < 1:
             raise SurgemeError(f"--workers must be at least 1, got {self.workers}")
         if min(vars(self.knobs).values()) < 0:
-            raise SurgemeError("the knobs (--style, --jitter, ...) must not be negative")
+            raise SurgemeError("the knobs (--style, --jitter, --technique, ...) must not be negative")
