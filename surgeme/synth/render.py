@@ -189,7 +189,7 @@ def _tool(
     half = MAX_JAW_HALF_ANGLE * np.clip(
         (kinematics.gripper[:, hand] - GRIP_CLOSED) / (OPEN - GRIP_CLOSED), 0, 1
     )
-    jaw = 0.8 / 4 * radius[:, 0]  # 0.8 mm jaws
+    jaw = 0.0008 / SHAFT_RADIUS * radius[:, 0]  # jaws 0.8 mm to either side of their axis
     shapes = [
         (_quads(pixels[:, 1], pixels[:, 4], radius[:, 1], radius[:, 4]), _SHAFT),
         (_quads(pixels[:, 2], pixels[:, 3], radius[:, 2], radius[:, 3]), _BAND),
