@@ -17,6 +17,7 @@ from surgeme.ingest.jigsaws import discover, read_kinematics, read_transcription
 from surgeme.synth import Knobs, SynthReport, layout, render
 from surgeme.synth.grammar import plan_trial
 from surgeme.synth.motion import TECHNIQUE_PATH, TECHNIQUE_TURN, Style, angular_velocity, simulate, technique
+from surgeme.synth.placement import SESSION_TURN, TRIAL_FRACTION, Placement
 from surgeme.vocabulary import KINEMATICS_COLUMNS, SURGEONS, TASK_GESTURES, TASKS
 from tests.synthetic import make_tree
 
@@ -324,6 +325,39 @@ def test_same_seed_same_trial_whatever_else_is_generated(tiny: SynthReport, tmp_
         layout.kinematics_path(other.root, name).read_bytes()
         != layout.kinematics_path(tiny.root, name).read_bytes()
     )
+
+
+def test_the_endoscope_placement_moves_the_video_and_never_the_kinematics(
+    tiny: SynthReport, tmp_path: Path
+) -> None:
+    placed = make_tree(
+        tmp_path,
+        tasks=("Suturing",),
+        surgeons=("C",),
+        trials=1,
+        seconds=8,
+        size=SIZE,
+        knobs=Knobs(placement=1),
+        progress=False,
+    )
+    name = "Suturing_C001"
+    for path in (layout.kinematics_path, layout.transcription_path):
+        assert path(placed.root, name).read_bytes() == path(tiny.root, name).read_bytes()
+    ours, theirs = (_frames(layout.video_path(r.root, name, "left"))[0] for r in (placed, tiny))
+    assert np.abs(ours.astype(int) - theirs).mean() > 5
+
+
+def test_a_session_keeps_its_placement_and_trials_move_a_little() -> None:
+    def draw(session: int, trial: int) -> Placement:
+        rng = np.random.default_rng
+        return Placement.draw(rng([1, session]), rng([2, session, trial]), 1.0)
+
+    rng = np.random.default_rng
+    assert Placement.draw(rng(0), rng(1), 0.0) == Placement()
+    sessions = np.array([draw(k, 0).yaw for k in range(2000)])
+    assert 0.9 < sessions.std() / (SESSION_TURN[0] * np.hypot(1, TRIAL_FRACTION)) < 1.1
+    trials = np.array([draw(0, k).yaw for k in range(2000)])
+    assert 0.9 < trials.std() / (SESSION_TURN[0] * TRIAL_FRACTION) < 1.1
 
 
 def test_quirks_in_a_large_set_are_what_the_reader_reports(quirky: SynthReport) -> None:

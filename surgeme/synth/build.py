@@ -1,9 +1,10 @@
 """Generate a whole synthetic JIGSAWS tree: plan the trials and the release's quirks, write every trial
 (in parallel processes if asked), then the per-task meta file, readme and Experimental_setup.
 
-Seeding: a trial's content (gestures, kinematics, video, GRS) comes from (seed, task, surgeon, number)
-and its surgeon's style from (seed, surgeon), never from which other trials are generated or in what
-order. Which trials carry a quirk is drawn per task from (seed, task) over the requested trials.
+Seeding: a trial's content (gestures, kinematics, video, GRS) comes from (seed, task, surgeon, number),
+its surgeon's style from (seed, surgeon) and its session's camera placement from (seed, surgeon, task),
+never from which other trials are generated or in what order. Which trials carry a quirk is drawn per
+task from (seed, task) over the requested trials.
 
 Quirks (``quirks``): with ``None`` they are on when a task has at least ``QUIRK_MIN_TRIALS`` requested
 trials, so that small sets (other stages' tests) are entirely usable and predictable. When on, per
@@ -31,6 +32,7 @@ from surgeme.errors import SurgemeError
 from surgeme.synth import layout, render, scene
 from surgeme.synth.grammar import FPS, annotate, plan_trial
 from surgeme.synth.motion import Style, simulate
+from surgeme.synth.placement import Placement
 from surgeme.synth.settings import QUIRK_MIN_TRIALS, Knobs, SynthSettings
 from surgeme.vocabulary import SURGEONS, TASKS
 
@@ -173,7 +175,12 @@ def _write_trial(job: _Job, root: Path) -> TrialRecord:
         return TrialRecord(task, name, surgeon, number, skill, job.status, n_rows)
     shown = motion.head(n_video)
     gestures = scene.frame_gestures(plan.lead_in, plan.segments, n_video)
-    views = render.cameras(job.size, task)
+    placement = Placement.draw(
+        _rng(job.seed, 5, SURGEONS.index(surgeon), TASKS.index(task)),
+        _rng(job.seed, 6, *trial_key[1:]),
+        job.knobs.placement,
+    )
+    views = {name: placement.move(camera) for name, camera in render.cameras(job.size, task).items()}
     for (camera_name, camera), scene_rng in zip(views.items(), scene_rngs, strict=True):
         still = render.background(task, camera, job.seed)
         extras = scene.build(

@@ -64,6 +64,13 @@ def configure(parser: argparse.ArgumentParser) -> None:
         default=knobs.technique,
         help="scale of each surgeon's own way of doing every gesture (1: 12 mm and 0.7 rad; off by default)",
     )
+    parser.add_argument(
+        "--placement",
+        type=float,
+        default=knobs.placement,
+        help="scale of where each session set the endoscope up (1: 15 degrees, 10%% nearer or farther, 1 cm; "
+        "off by default, so every trial is filmed from the nominal camera)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -77,7 +84,9 @@ def run(args: argparse.Namespace) -> int:
         size=args.size,
         seed=args.seed,
         quirks=QUIRKS[args.quirks],
-        knobs=replace(Knobs(), style=args.style, jitter=args.jitter, technique=args.technique),
+        knobs=replace(
+            Knobs(), style=args.style, jitter=args.jitter, technique=args.technique, placement=args.placement
+        ),
         workers=args.workers,
     )
     report = generate(args.out, settings, progress=not args.quiet)

@@ -290,7 +290,7 @@ def _progress(n: int, pauses_per_s: float, rng: np.random.Generator) -> np.ndarr
     return np.cumsum(rate) / rate.sum()
 
 
-def _rotvec_to_matrix(v: np.ndarray) -> np.ndarray:
+def rotvec_to_matrix(v: np.ndarray) -> np.ndarray:
     """Rotation matrices (…, 3, 3) from rotation vectors via unit quaternions (orthonormal by design)."""
     angle = np.linalg.norm(v, axis=-1, keepdims=True)
     axis = np.divide(v, angle, out=np.zeros_like(v), where=angle > 1e-12)
@@ -404,5 +404,5 @@ def simulate(
     cos, sin = np.cos(style.rotation), np.sin(style.rotation)
     workspace = np.array([[cos, -sin, 0.0], [sin, cos, 0.0], [0.0, 0.0, 1.0]])
     pos = pos @ workspace.T + style.offset
-    rotation = workspace @ np.stack([_neutral(0), _neutral(1)]) @ _rotvec_to_matrix(turn)
+    rotation = workspace @ np.stack([_neutral(0), _neutral(1)]) @ rotvec_to_matrix(turn)
     return Kinematics(pos, rotation, grip)

@@ -1,0 +1,65 @@
+"""Where the endoscope was set up: each surgeon's session films the bench from a place of its own.
+
+On the real rig the endoscope is placed anew for every session, so the same motion of the instruments
+falls elsewhere in the image, at another angle and size, for another surgeon. A model that reads
+gestures or kinematics from the flow meets a view it has never seen in a new surgeon, and that is most
+of what a new surgeon costs it: without it, the synthetic flow tells a new surgeon's gestures and
+kinematics far more easily than the release's does (docs/recipes.md, "What the synthetic set says").
+
+A placement moves the whole stereo rig rigidly about the practice pad's centre (the world origin):
+turned about the vertical, tilted, rolled about its optical axis, nearer or farther, and shifted along
+the work surface. The kinematics are not moved (the robot reports them in its own frames, whatever
+the camera's pose), and the store still publishes the nominal camera of ``surgeme.rig``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from surgeme.synth.motion import rotvec_to_matrix
+from surgeme.synth.render import Camera
+
+SESSION_TURN = np.radians([15.0, 5.0, 5.0])
+SESSION_DISTANCE = 0.1
+SESSION_SHIFT = 0.01
+"""Spread (standard deviations) between sessions at ``Knobs.placement`` 1: turn about the vertical,
+tilt and roll (rad); the log of the distance factor; the shift along the surface (m). Chosen, not
+measured: the release's views are not calibrated. What they do to the proxy's numbers is in
+docs/recipes.md."""
+TRIAL_FRACTION = 0.2
+"""Each trial moves again by this fraction of the session's spread (the camera nudged between trials)."""
+
+
+@dataclass(frozen=True)
+class Placement:
+    """A rigid move of the stereo rig about the pad's centre; the default leaves it nominal."""
+
+    yaw: float = 0.0
+    """Turn about the vertical (rad)."""
+    tilt: float = 0.0
+    """Turn about the world's x axis (rad): the camera looks down more steeply or less."""
+    roll: float = 0.0
+    """Turn about the optical axis (rad)."""
+    distance: float = 1.0
+    """Distance from the pad's centre, times the nominal."""
+    shift: tuple[float, float] = (0.0, 0.0)
+    """Move along the work surface (m)."""
+
+    @classmethod
+    def draw(cls, session: np.random.Generator, trial: np.random.Generator, scale: float) -> Placement:
+        """The session's placement, nudged for the trial; ``scale`` multiplies every spread."""
+        spread = np.concatenate([SESSION_TURN, [SESSION_DISTANCE], [SESSION_SHIFT] * 2]) * scale
+        drawn = session.normal(0.0, spread) + trial.normal(0.0, TRIAL_FRACTION * spread)
+        yaw, tilt, roll, log_distance, x, y = drawn.tolist()
+        return cls(yaw, tilt, roll, float(np.exp(log_distance)), (x, y))
+
+    def move(self, camera: Camera) -> Camera:
+        yaw, tilt, roll = rotvec_to_matrix(
+            np.array([[0.0, 0.0, self.yaw], [self.tilt, 0.0, 0.0], [0.0, 0.0, self.roll]])
+        )
+        rig_turn = yaw @ tilt
+        centre = rig_turn @ (-camera.R.T @ camera.t * self.distance) + np.array([*self.shift, 0.0])
+        R = roll @ camera.R @ rig_turn.T
+        return Camera(camera.K, R, -R @ centre, camera.size)
