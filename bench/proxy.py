@@ -1,13 +1,16 @@
 """Does the synthetic set rank recipes the way the real release does? Synthetic against real, side by side.
 
     .venv/bin/python bench/proxy.py [--quick] [--trials N] [--seconds S] [--jitter J] [--technique T]
+                                    [--placement P]
 
 Builds a small synthetic set per task (8 surgeons, release-like 640x480 video; see ``--trials`` and
 ``--seconds``), ingests it as the real release was measured (flow at 160x120, Farneback), and measures with
 surgeme's own tools: XGBoost gesture accuracy (segment windows) of the raw kinematics under random 75/25
 splits and leave one user out, of an untrained encoder at 80x60 (random splits), of the encoder trained
 with the demo's recipe at 80x60 and at the store's 160x120; and the learner's held-out-surgeon loss
-against the trivial predictor's; and how much the video moves, measured as on the release (Farneback
+against the trivial predictor's, and the trivial loss itself (the standardised targets' mean square on
+the held-out surgeons' windows: above 1 when their kinematics lie farther from the mean than the
+training surgeons' do); and how much the video moves, measured as on the release (Farneback
 with the paper's parameters on 320x240 grayscale, every 10th frame pair of the first 600 frames of the
 capture1 videos: the release's three a task, here all of them, since the surgeons differ). The real
 release's numbers (the same commands, measured on the licensed data) are printed beside them. Targets:
@@ -51,6 +54,7 @@ REAL: dict[str, dict[str, float]] = {
         "Needle_Passing": 1.144 / 1.212,
         "Suturing": 0.956 / 1.010,
     },
+    "trivial validation loss": {"Knot_Tying": 0.946, "Needle_Passing": 1.212, "Suturing": 1.010},
 }
 """Measured on the real JIGSAWS release with the demo's recipe (store 160x120 Farneback, sliding windows
 hop 20, batch 32, Adam 1e-4, embedding 256, 4 epochs at 80x60 and 6 at 160x120; XGBoost on segment
@@ -131,6 +135,7 @@ def measure_task(work: Path, root: Path, store: Path, task: str, quick: bool, tr
         if size == (80, 60):
             last = metrics.iloc[-1]
             out["validation / trivial loss 80x60"] = float(last["val_loss"] / last["trivial_val_loss"])
+            out["trivial validation loss"] = float(last["trivial_val_loss"])
     return out
 
 
@@ -143,6 +148,7 @@ def main() -> int:
     knobs = Knobs()
     parser.add_argument("--jitter", type=float, default=knobs.jitter, help="synth --jitter")
     parser.add_argument("--technique", type=float, default=knobs.technique, help="synth --technique")
+    parser.add_argument("--placement", type=float, default=knobs.placement, help="synth --placement")
     args = parser.parse_args()
     started = time.perf_counter()
     tasks = ("Suturing",) if args.quick else TASKS
@@ -160,7 +166,7 @@ def main() -> int:
             seed=0,
             workers=2,
             quirks=False,
-            knobs=Knobs(jitter=args.jitter, technique=args.technique),
+            knobs=Knobs(jitter=args.jitter, technique=args.technique, placement=args.placement),
         )
         generate(root, settings, progress=False)
         report = ingest_tree(root, store, IngestSettings(size=(160, 120), workers=2), progress=False)
@@ -235,6 +241,7 @@ def main() -> int:
         "seconds": args.seconds,
         "jitter": args.jitter,
         "technique": args.technique,
+        "placement": args.placement,
     }
     return finish("proxy", text, targets, data, started)
 
