@@ -358,6 +358,19 @@ def test_a_session_keeps_its_placement_and_trials_move_a_little() -> None:
     assert 0.9 < sessions.std() / (SESSION_TURN[0] * np.hypot(1, TRIAL_FRACTION)) < 1.1
     trials = np.array([draw(0, k).yaw for k in range(2000)])
     assert 0.9 < trials.std() / (SESSION_TURN[0] * TRIAL_FRACTION) < 1.1
+    nominal = render.cameras(SIZE, "Suturing")
+    for name, camera in Placement().move(nominal).items():
+        assert np.allclose(camera.R, nominal[name].R) and np.allclose(camera.t, nominal[name].t)
+    for k in range(20):
+        moved = draw(k, 0).move(nominal)
+
+        def baseline(cameras: dict[str, render.Camera]) -> float:
+            left, right = (-c.R.T @ c.t for c in cameras.values())
+            return float(np.linalg.norm(left - right))
+
+        assert baseline(moved) == pytest.approx(baseline(nominal))  # the rig moves rigidly
+        u, v = moved["left"].project(np.zeros(3))
+        assert 0 <= u < SIZE[0] and 0 <= v < SIZE[1]  # the pad's centre stays in view
 
 
 def test_quirks_in_a_large_set_are_what_the_reader_reports(quirky: SynthReport) -> None:

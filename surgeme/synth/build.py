@@ -180,7 +180,7 @@ def _write_trial(job: _Job, root: Path) -> TrialRecord:
         _rng(job.seed, 6, *trial_key[1:]),
         job.knobs.placement,
     )
-    views = {name: placement.move(camera) for name, camera in render.cameras(job.size, task).items()}
+    views = placement.move(render.cameras(job.size, task))
     for (camera_name, camera), scene_rng in zip(views.items(), scene_rngs, strict=True):
         still = render.background(task, camera, job.seed)
         extras = scene.build(

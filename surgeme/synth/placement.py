@@ -55,11 +55,19 @@ class Placement:
         yaw, tilt, roll, log_distance, x, y = drawn.tolist()
         return cls(yaw, tilt, roll, float(np.exp(log_distance)), (x, y))
 
-    def move(self, camera: Camera) -> Camera:
+    def move(self, cameras: dict[str, Camera]) -> dict[str, Camera]:
+        """The stereo rig moved rigidly, so its baseline stays: turned about the pad's centre (the roll
+        about the rig's line of sight, which passes through it), then moved along that line and aside."""
+        centres = {name: -camera.R.T @ camera.t for name, camera in cameras.items()}
+        middle = np.mean(list(centres.values()), axis=0)
+        sight = -middle / np.linalg.norm(middle)
         yaw, tilt, roll = rotvec_to_matrix(
-            np.array([[0.0, 0.0, self.yaw], [self.tilt, 0.0, 0.0], [0.0, 0.0, self.roll]])
+            np.array([[0.0, 0.0, self.yaw], [self.tilt, 0.0, 0.0], self.roll * sight])
         )
-        rig_turn = yaw @ tilt
-        centre = rig_turn @ (-camera.R.T @ camera.t * self.distance) + np.array([*self.shift, 0.0])
-        R = roll @ camera.R @ rig_turn.T
-        return Camera(camera.K, R, -R @ centre, camera.size)
+        turn = yaw @ tilt @ roll
+        offset = (self.distance - 1) * turn @ middle + np.array([*self.shift, 0.0])
+        moved = {}
+        for name, camera in cameras.items():
+            R = camera.R @ turn.T
+            moved[name] = Camera(camera.K, R, -R @ (turn @ centres[name] + offset), camera.size)
+        return moved
