@@ -17,7 +17,7 @@ from surgeme.ingest.jigsaws import discover, read_kinematics, read_transcription
 from surgeme.synth import Knobs, SynthReport, layout, render
 from surgeme.synth.grammar import plan_trial
 from surgeme.synth.motion import TECHNIQUE_PATH, TECHNIQUE_TURN, Style, angular_velocity, simulate, technique
-from surgeme.synth.placement import SESSION_TURN, TRIAL_FRACTION, Placement
+from surgeme.synth.placement import SETUP_TURN, TRIAL_FRACTION, Placement
 from surgeme.vocabulary import KINEMATICS_COLUMNS, SURGEONS, TASK_GESTURES, TASKS
 from tests.synthetic import make_tree
 
@@ -347,17 +347,17 @@ def test_the_endoscope_placement_moves_the_video_and_never_the_kinematics(
     assert np.abs(ours.astype(int) - theirs).mean() > 5
 
 
-def test_a_session_keeps_its_placement_and_trials_move_a_little() -> None:
-    def draw(session: int, trial: int) -> Placement:
+def test_a_surgeons_setup_keeps_its_placement_and_trials_move_a_little() -> None:
+    def draw(setup: int, trial: int) -> Placement:
         rng = np.random.default_rng
-        return Placement.draw(rng([1, session]), rng([2, session, trial]), 1.0)
+        return Placement.draw(rng([1, setup]), rng([2, setup, trial]), 1.0)
 
     rng = np.random.default_rng
     assert Placement.draw(rng(0), rng(1), 0.0) == Placement()
-    sessions = np.array([draw(k, 0).yaw for k in range(2000)])
-    assert 0.9 < sessions.std() / (SESSION_TURN[0] * np.hypot(1, TRIAL_FRACTION)) < 1.1
+    setups = np.array([draw(k, 0).yaw for k in range(2000)])
+    assert 0.9 < setups.std() / (SETUP_TURN[0] * np.hypot(1, TRIAL_FRACTION)) < 1.1
     trials = np.array([draw(0, k).yaw for k in range(2000)])
-    assert 0.9 < trials.std() / (SESSION_TURN[0] * TRIAL_FRACTION) < 1.1
+    assert 0.9 < trials.std() / (SETUP_TURN[0] * TRIAL_FRACTION) < 1.1
     nominal = render.cameras(SIZE, "Suturing")
     for name, camera in Placement().move(nominal).items():
         assert np.allclose(camera.R, nominal[name].R) and np.allclose(camera.t, nominal[name].t)

@@ -2,7 +2,7 @@
 (in parallel processes if asked), then the per-task meta file, readme and Experimental_setup.
 
 Seeding: a trial's content (gestures, kinematics, video, GRS) comes from (seed, task, surgeon, number),
-its surgeon's style from (seed, surgeon) and its session's camera placement from (seed, surgeon, task),
+its surgeon's style from (seed, surgeon) and its surgeon's camera setup from (seed, surgeon, task),
 never from which other trials are generated or in what order. Which trials carry a quirk is drawn per
 task from (seed, task) over the requested trials.
 

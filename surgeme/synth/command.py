@@ -68,8 +68,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
         "--placement",
         type=float,
         default=knobs.placement,
-        help="scale of where each session set the endoscope up (1: 15 degrees, 10%% nearer or farther, 1 cm; "
-        "off by default, so every trial is filmed from the nominal camera)",
+        help="scale of where the endoscope was set up for each surgeon (1: 15 degrees, 10%% nearer or "
+        "farther, 1 cm; off by default, so every trial is filmed from the nominal camera)",
     )
 
 

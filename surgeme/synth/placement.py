@@ -1,10 +1,10 @@
-"""Where the endoscope was set up: each surgeon's session films the bench from a place of its own.
+"""Where the endoscope was set up: each surgeon's trials are filmed from a place of their own.
 
-On the real rig the endoscope is placed anew for every session, so the same motion of the instruments
-falls elsewhere in the image, at another angle and size, for another surgeon. A model that reads
-gestures or kinematics from the flow meets a view it has never seen in a new surgeon, and that is most
-of what a new surgeon costs it: without it, the synthetic flow tells a new surgeon's gestures and
-kinematics far more easily than the release's does (docs/recipes.md, "What the synthetic set says").
+On the real rig the endoscope is placed anew for each surgeon's recordings, so the same motion of the
+instruments falls elsewhere in the image, at another angle and size, for another surgeon. A model that
+reads gestures or kinematics from the flow meets a view it has never seen in a new surgeon. Without it,
+the synthetic flow tells a new surgeon's gestures and kinematics far more easily than the release's
+does (docs/recipes.md, "What the synthetic set says").
 
 A placement moves the whole stereo rig rigidly about the practice pad's centre (the world origin):
 turned about the vertical, tilted, rolled about its optical axis, nearer or farther, and shifted along
@@ -21,15 +21,15 @@ import numpy as np
 from surgeme.synth.motion import rotvec_to_matrix
 from surgeme.synth.render import Camera
 
-SESSION_TURN = np.radians([15.0, 5.0, 5.0])
-SESSION_DISTANCE = 0.1
-SESSION_SHIFT = 0.01
-"""Spread (standard deviations) between sessions at ``Knobs.placement`` 1: turn about the vertical,
+SETUP_TURN = np.radians([15.0, 5.0, 5.0])
+SETUP_DISTANCE = 0.1
+SETUP_SHIFT = 0.01
+"""Spread (standard deviations) between surgeons' setups at ``Knobs.placement`` 1: turn about the vertical,
 tilt and roll (rad); the log of the distance factor; the shift along the surface (m). Chosen, not
 measured: the release's views are not calibrated. What they do to the proxy's numbers is in
 docs/recipes.md."""
 TRIAL_FRACTION = 0.2
-"""Each trial moves again by this fraction of the session's spread (the camera nudged between trials)."""
+"""Each trial moves again by this fraction of the setup's spread (the camera nudged between trials)."""
 
 
 @dataclass(frozen=True)
@@ -48,10 +48,10 @@ class Placement:
     """Move along the work surface (m)."""
 
     @classmethod
-    def draw(cls, session: np.random.Generator, trial: np.random.Generator, scale: float) -> Placement:
-        """The session's placement, nudged for the trial; ``scale`` multiplies every spread."""
-        spread = np.concatenate([SESSION_TURN, [SESSION_DISTANCE], [SESSION_SHIFT] * 2]) * scale
-        drawn = session.normal(0.0, spread) + trial.normal(0.0, TRIAL_FRACTION * spread)
+    def draw(cls, setup: np.random.Generator, trial: np.random.Generator, scale: float) -> Placement:
+        """The surgeon's setup, nudged for the trial; ``scale`` multiplies every spread."""
+        spread = np.concatenate([SETUP_TURN, [SETUP_DISTANCE], [SETUP_SHIFT] * 2]) * scale
+        drawn = setup.normal(0.0, spread) + trial.normal(0.0, TRIAL_FRACTION * spread)
         yaw, tilt, roll, log_distance, x, y = drawn.tolist()
         return cls(yaw, tilt, roll, float(np.exp(log_distance)), (x, y))
 

@@ -41,7 +41,7 @@ class Knobs:
     nuisance: float = 1.0
     """The camera's shake, the light's flicker and the sensor's noise; 0 for a perfectly still camera."""
     placement: float = 0.0
-    """Where each surgeon's session set the endoscope up (``surgeme.synth.placement``): at 1 the rig is
+    """Where the endoscope was set up for each surgeon (``surgeme.synth.placement``): at 1 the rig is
     turned 15 degrees about the vertical, tilted and rolled 5, 10% nearer or farther and 1 cm aside
     (standard deviations), and a fifth of that again per trial. Off by default: at 1 release-sized
     Knot_Tying scores like the release, but the 16-trial Suturing set of tests/test_recipe.py no longer
