@@ -7,7 +7,7 @@ the synthetic flow tells a new surgeon's gestures and kinematics far more easily
 does (docs/recipes.md, "What the synthetic set says").
 
 A placement moves the whole stereo rig rigidly about the practice pad's centre (the world origin):
-turned about the vertical, tilted, rolled about its optical axis, nearer or farther, and shifted along
+turned about the vertical, tilted, rolled about its line of sight, nearer or farther, and shifted along
 the work surface. The kinematics are not moved (the robot reports them in its own frames, whatever
 the camera's pose), and the store still publishes the nominal camera of ``surgeme.rig``.
 """
@@ -41,7 +41,7 @@ class Placement:
     tilt: float = 0.0
     """Turn about the world's x axis (rad): the camera looks down more steeply or less."""
     roll: float = 0.0
-    """Turn about the optical axis (rad)."""
+    """Turn about the rig's line of sight (rad)."""
     distance: float = 1.0
     """Distance from the pad's centre, times the nominal."""
     shift: tuple[float, float] = (0.0, 0.0)
