@@ -348,11 +348,15 @@ def test_the_endoscope_placement_moves_the_video_and_never_the_kinematics(
 
 
 def test_a_surgeons_setup_keeps_its_placement_and_trials_move_a_little() -> None:
+    rng = np.random.default_rng
+
     def draw(setup: int, trial: int) -> Placement:
-        rng = np.random.default_rng
         return Placement.draw(rng([1, setup]), rng([2, setup, trial]), 1.0)
 
-    rng = np.random.default_rng
+    def baseline(cameras: dict[str, render.Camera]) -> float:
+        left, right = (c.centre for c in cameras.values())
+        return float(np.linalg.norm(left - right))
+
     assert Placement.draw(rng(0), rng(1), 0.0) == Placement()
     setups = np.array([draw(k, 0).yaw for k in range(2000)])
     assert 0.9 < setups.std() / (SETUP_TURN[0] * np.hypot(1, TRIAL_FRACTION)) < 1.1
@@ -363,11 +367,6 @@ def test_a_surgeons_setup_keeps_its_placement_and_trials_move_a_little() -> None
         assert np.allclose(camera.R, nominal[name].R) and np.allclose(camera.t, nominal[name].t)
     for k in range(20):
         moved = draw(k, 0).move(nominal)
-
-        def baseline(cameras: dict[str, render.Camera]) -> float:
-            left, right = (-c.R.T @ c.t for c in cameras.values())
-            return float(np.linalg.norm(left - right))
-
         assert baseline(moved) == pytest.approx(baseline(nominal))  # the rig moves rigidly
         u, v = moved["left"].project(np.zeros(3))
         assert 0 <= u < SIZE[0] and 0 <= v < SIZE[1]  # the pad's centre stays in view

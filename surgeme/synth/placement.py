@@ -58,8 +58,7 @@ class Placement:
     def move(self, cameras: dict[str, Camera]) -> dict[str, Camera]:
         """The stereo rig moved rigidly, so its baseline stays: turned about the pad's centre (the roll
         about the rig's line of sight, which passes through it), then moved along that line and aside."""
-        centres = {name: -camera.R.T @ camera.t for name, camera in cameras.items()}
-        middle = np.mean(list(centres.values()), axis=0)
+        middle = np.mean([camera.centre for camera in cameras.values()], axis=0)
         sight = -middle / np.linalg.norm(middle)
         yaw, tilt, roll = rotvec_to_matrix(
             np.array([[0.0, 0.0, self.yaw], [self.tilt, 0.0, 0.0], self.roll * sight])
@@ -69,5 +68,5 @@ class Placement:
         moved = {}
         for name, camera in cameras.items():
             R = camera.R @ turn.T
-            moved[name] = Camera(camera.K, R, -R @ (turn @ centres[name] + offset), camera.size)
+            moved[name] = Camera(camera.K, R, -R @ (turn @ camera.centre + offset), camera.size)
         return moved

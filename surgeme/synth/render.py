@@ -52,6 +52,11 @@ class Camera:
     t: np.ndarray
     size: tuple[int, int]
 
+    @property
+    def centre(self) -> np.ndarray:
+        """The camera's position in the world (m)."""
+        return -self.R.T @ self.t
+
     def to_camera(self, points: np.ndarray) -> np.ndarray:
         return np.asarray(points) @ self.R.T + self.t
 
