@@ -15,6 +15,7 @@ import pytest
 import torch
 
 from surgeme.cli import main
+from surgeme.learners.augment import random_views, warp
 from surgeme.learners.checkpoint import load_checkpoint
 from surgeme.learners.embed import embed
 from surgeme.learners.inputs import encoder_input, resize_flow
@@ -59,6 +60,22 @@ def test_resize_scales_vectors_with_the_image():
     )
 
 
+def test_a_turned_view_moves_the_flow_and_turns_its_vectors():
+    flow = torch.zeros(1, 3, 40, 60)  # one (u, v) pair, then an image channel
+    flow[0, 0] = 1.0  # u = 1 px everywhere
+    flow[0, 2, 19:21, 39:41] = 1.0  # a spot 10 px right of the centre (29.5, 19.5)
+    quarter = warp(flow, torch.tensor([math.pi / 2]), torch.tensor([1.0]), torch.zeros(1, 2), 2)
+    assert torch.allclose(quarter[0, :2, 20, 30], torch.tensor([0.0, 1.0]), atol=1e-6)  # u turned into v
+    spot = (quarter[0, 2] > 0.5).nonzero().float().mean(0)  # (row, column): y is down, so 10 px below
+    assert torch.allclose(spot, torch.tensor([19.5 + 10, 29.5]), atol=0.1)
+    moved = warp(flow, torch.tensor([0.0]), torch.tensor([2.0]), torch.tensor([[0.1, -0.1]]), 2)
+    assert torch.allclose(moved[0, 0, 20, 30], torch.tensor(2.0))  # twice as near, twice as fast
+    spot = (moved[0, 2] > 0.5).nonzero().float().mean(0)  # 20 px right, then 6 px right and 4 px up
+    assert torch.allclose(spot, torch.tensor([19.5 - 4, 29.5 + 20 + 6]), atol=0.6)
+    assert torch.allclose(warp(flow, torch.zeros(1), torch.ones(1), torch.zeros(1, 2), 2), flow, atol=1e-5)
+    assert random_views(flow, 0.0, 2) is flow
+
+
 def test_training_brings_validation_loss_below_the_trivial_predictor(tiny_store, tmp_path):
     """Held-out surgeon (one of B, C, D, chosen from the seed); the 14 motion columns, which flow sees."""
     settings = TrainSettings(
@@ -86,8 +103,10 @@ def _weights(run: Path) -> dict[str, torch.Tensor]:
     return load_checkpoint(run / CHECKPOINT)["model"]
 
 
-def test_a_killed_run_resumes_to_the_same_weights(tiny_store, tmp_path):
-    settings = TrainSettings(**{**TINY.to_json(), "checkpoint_every": 1, "policy": "sliding", "hop": 10})
+@pytest.mark.parametrize("views", [0.0, 1.0])
+def test_a_killed_run_resumes_to_the_same_weights(tiny_store, tmp_path, views):
+    changes = {"checkpoint_every": 1, "policy": "sliding", "hop": 10, "views": views}
+    settings = TrainSettings(**{**TINY.to_json(), **changes})
     full = train(tiny_store, tmp_path / "full", settings, progress=False)
     held_out = json.loads((tmp_path / "full" / "settings.json").read_text())["val_surgeons_used"]
     windows = make_windows(open_store(tiny_store), policy="sliding", tasks=["Suturing"], hop=10)

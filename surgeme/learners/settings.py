@@ -70,6 +70,9 @@ class TrainSettings:
     objective: str = "regress"
     images: bool = False
     """Also give the encoder each field's grayscale video frame (25 more channels per camera)."""
+    views: float = 0.0
+    """Train on each window seen through a view drawn for it (``surgeme.learners.augment``): at 1 turned
+    15 degrees, scaled 10% and shifted 5% of the image (standard deviations); 0 for the stored view."""
     checkpoint_every: int = 0
     """Also checkpoint every this many steps within an epoch (0: at epoch ends only)."""
     deterministic: bool = False
@@ -123,6 +126,8 @@ class TrainSettings:
             raise SurgemeError(f"--channels-last must be one of {', '.join(SWITCHES)}")
         if self.checkpoint_every < 0:
             raise SurgemeError("--checkpoint-every must be 0 (epoch ends only) or a number of steps")
+        if not self.views >= 0:
+            raise SurgemeError(f"--views must be 0 (the stored view) or more, not {self.views}")
         if not self.lr > 0:
             raise SurgemeError(f"--lr must be positive, not {self.lr}")
 

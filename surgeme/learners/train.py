@@ -26,9 +26,11 @@ from surgeme.console import progress as show_progress
 from surgeme.errors import SurgemeError
 from surgeme.files import is_temporary, remove_abandoned, write_atomic
 from surgeme.learners import distributed
+from surgeme.learners.augment import random_views
 from surgeme.learners.checkpoint import load_checkpoint, rng_state, save_checkpoint, set_rng_state
 from surgeme.learners.heap import retained_heap
 from surgeme.learners.inputs import model_input
+from surgeme.learners.model import input_channels
 from surgeme.learners.normalise import Standardiser
 from surgeme.learners.objectives import build_model, kinematics_shift, scores
 from surgeme.learners.precision import Compute, resolve
@@ -238,6 +240,7 @@ def _train(
     split = split_windows(windows, settings)
     cache = _open_cache(store, settings, process, options.cache_dir, progress)
     device, size = process.device, settings.input_hw
+    vector_channels = input_channels(len(settings.cameras), images=False)
     compute = resolve(device, settings.precision, settings.channels_last)
     memory = torch.channels_last if compute.channels_last else torch.contiguous_format
     model = build_model(settings).to(device, memory_format=memory)
@@ -313,6 +316,7 @@ def _train(
             batch = buffer.sample()
             waited = time.perf_counter() - started
             flow, kinematics = model_input(batch, size, compute)
+            flow = random_views(flow, settings.views, vector_channels)
             target = standardiser(kinematics)
             with compute.autocast():
                 loss, *_ = scores(trained, settings.objective, flow, target, batch)

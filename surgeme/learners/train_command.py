@@ -82,6 +82,13 @@ def configure(parser: argparse.ArgumentParser) -> None:
         "--images", action="store_true", help="also give the encoder each field's grayscale video frame"
     )
     parser.add_argument(
+        "--views",
+        type=float,
+        default=defaults.views,
+        help="train on each window turned, scaled and shifted as another endoscope placement would see "
+        "it; 1: 15 degrees, 10%%, 5%% of the image (standard deviations); 0: as stored",
+    )
+    parser.add_argument(
         "--checkpoint-every",
         type=int,
         default=defaults.checkpoint_every,
@@ -125,6 +132,7 @@ def settings_from_args(args: argparse.Namespace) -> TrainSettings:
         targets=args.targets,
         objective=args.objective,
         images=args.images,
+        views=args.views,
         checkpoint_every=args.checkpoint_every,
         deterministic=args.deterministic,
         precision=args.precision,
