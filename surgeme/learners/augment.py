@@ -21,8 +21,11 @@ TURN = math.radians(15.0)
 LOG_SCALE = 0.1
 SHIFT = 0.05
 """Standard deviations of a view at strength 1: the turn in the image (rad), the log of the scale, and
-the shift (a fraction of the image's width and height). They match the spread between surgeons' setups
-of ``surgeme synth --placement 1``, a guess at the release's (its views are not calibrated)."""
+the shift (a fraction of the image's width and height). About the spread between surgeons' setups of
+``surgeme synth --placement 1`` (a guess at the release's, whose views are not calibrated): the endoscope
+looks down steeply (about 70 degrees), so its 15-degree turn about the vertical shows as about that turn
+in the image, and 10% nearer or farther as 10% of scale; its 1 cm aside is about 9% of the image's width,
+of which the shift keeps about half, so that less of the view falls outside."""
 
 
 def _turn(cos: torch.Tensor, sin: torch.Tensor) -> torch.Tensor:
