@@ -3,7 +3,7 @@
 `make test` runs the suite on every core, a file per worker at a time (``-n auto --dist loadfile``).
 Each worker gets its share of the cores for torch's and OpenMP's threads (set before torch is imported,
 so the processes the tests start inherit it), because workers that each use every core slow each other
-down. Files are handed out in collection order, so the four-epoch recipe test, which takes a third of
+down. Files are handed out in collection order, so the four-epoch recipe test, more than a quarter of
 the suite's time on 2 cores, would otherwise start last and run alone at the end.
 """
 
