@@ -31,13 +31,16 @@ HELP = "the whole pipeline (synth to report, segmentation included) on a small s
 DEFAULTS = {
     "tasks": ",".join(TASKS),
     "surgeons": "B,C,D,E,F,G,H,I",
-    "trials": 3,
-    "seconds": 25,
+    # 2 trials per surgeon of 20 s (an expert's Suturing): 11 min 12 s on 2 cores of an AMD EPYC without
+    # native bf16, where training runs in fp32; 3 trials of 25 s took 19 min 37 s there.
+    "trials": 2,
+    "seconds": 20,
     "video_size": "320x240",
     "store_size": "160x120",
     "learner_size": "store",
     "workers": 2,
-    # On the demo's tables 40 rounds score as 60 do (accuracies 0.6 points apart on average) in 0.7x the time.
+    # On the demo's tables (then of 3 trials per surgeon) 40 rounds scored as 60 did (accuracies 0.6 points
+    # apart on average) in 0.7x the time.
     "trees": 40,
     "segment_hop": 5,
     "segment_features": "embeddings",

@@ -3,7 +3,7 @@
 Two feature sets per window (its 25 rows: frames start, start+2, ..., start+48, 76 columns each):
 - ``stats``: per column the mean, std, min, max and net change (last row minus first) over the window:
   380 values. XGBoost fits five times faster than on the raw values, at the same accuracy within noise
-  on the synthetic demo set (docs/benchmarks.md).
+  on the synthetic demo set of 3 trials per surgeon (docs/benchmarks.md).
 - ``raw``: the 1,900 values flattened, the information the decoder regresses, with no summary.
 """
 

@@ -4,8 +4,9 @@ The defaults are the commands' defaults and the best recipe measured (docs/recip
 JIGSAWS release, the learner at the store's resolution (160x120) for 6 epochs of sliding windows (hop 20,
 batch 32, standardised targets, Adam 1e-4, embedding 256) took Suturing gesture accuracy from 0.725 (at
 80x60, 4 epochs) to 0.829 under random splits, above the paper's 0.778, where the paper's raw targets
-with Adam 1e-3 learned nothing. On the synthetic demo set, Adam 3e-4 with the same recipe raised the
-leave-one-user-out gesture accuracy of every task (by 2 to 7 points), so it is the default.
+with Adam 1e-3 learned nothing. On a synthetic set of 8 surgeons x 3 trials, Adam 3e-4 with the same
+recipe raised the leave-one-user-out gesture accuracy of every task (by 2 to 7 points), so it is the
+default.
 """
 
 from __future__ import annotations

@@ -7,8 +7,8 @@ truncated (at ``tau``) MSE of frame-to-frame log-probabilities, summed over the 
 paper's own configuration is 4 stages x 10 layers x 64 channels, dropout 0.5, Adam 5e-4, 50 epochs,
 one video a step. The defaults here are smaller and learn faster (2 stages x 8 layers x 32 channels,
 Adam 2e-3, 25 epochs, 4 trials a step), so that a fold trains in a few seconds on a CPU: on the synthetic
-demo set they matched 3 stages and 40 epochs within a point at a third of the time, and 64 channels or
-10 layers gained nothing.
+demo set (then 3 trials per surgeon) they matched 3 stages and 40 epochs within a point at a third of the
+time, and 64 channels or 10 layers gained nothing.
 """
 
 from __future__ import annotations
