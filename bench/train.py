@@ -11,11 +11,15 @@ Measures, in one run:
 2. Whole ``surgeme train`` epochs (data wait included) and ``surgeme embed`` at 160x120 and 320x240, each
    on a synthetic store of that flow resolution (the learner at the store's size, as ``train``'s
    default has it), fp32 against the default (``--precision auto``).
-3. Equal quality: the demo's Suturing encoder trained for the demo's epochs in fp32 and with the defaults;
+3. Equal quality: a Suturing encoder trained with train's defaults in fp32 and with the default precision;
    both held-out-surgeon validation losses and the gesture accuracy of both embeddings (XGBoost, random
    splits).
-Targets: epochs at 160x120 and 320x240 >= 2x fp32; embedding >= 2.5x; the 320x240 step >= 10% of the bf16
-matrix peak; the fast setting within 2% of fp32's validation loss and 2 points of its accuracy.
+Targets where the CPU has native bf16 (AVX-512 BF16 or AMX): epochs at 160x120 and 320x240 >= 2x fp32;
+embedding >= 2.5x; the 320x240 step >= 10% of the bf16 matrix peak; the fast setting within 2% of fp32's
+validation loss and 2 points of its accuracy. Where it has none, the default is fp32 (emulated bf16 would
+be slower: 0.06x fp32 on an AMD EPYC with AVX2), so the targets are that the default runs as fast as fp32
+(epochs and embedding >= 0.8x: both compute the same, and two such timings differed by up to 10%) and
+that the fp32 320x240 step reaches 25% of the fp32 peak; the equal-quality runs are left out.
 """
 
 from __future__ import annotations
@@ -41,7 +45,7 @@ from surgeme.learners.embed import embed
 from surgeme.learners.heap import retained_heap
 from surgeme.learners.inputs import encoder_input
 from surgeme.learners.model import FlowToKinematics
-from surgeme.learners.precision import Compute
+from surgeme.learners.precision import Compute, native_bf16
 from surgeme.learners.settings import EmbedSettings, TrainSettings
 from surgeme.learners.train import make_optimiser, train
 from surgeme.store import read_embeddings
@@ -65,6 +69,8 @@ that measures glibc malloc's defaults (a fresh mmap for every large block, page 
 one runs in a fresh process: in a process where ``torch.compile`` had run, malloc's defaults ran as fast
 as the retained heap (40.4 against 39.3 samples/s at 320x240, batch 32), which would hide the difference."""
 FAST = "bf16 + channels-last"
+NATIVE_BF16 = native_bf16(torch.device("cpu"))
+"""Whether ``--precision auto`` means bf16 on this CPU: which targets apply."""
 CASES = [((240, 320), 8), ((240, 320), 32), ((60, 80), 32)]
 """(height, width), batch: the paper's 320x240 input at batch 8 and 32, and the demo's 80x60 input."""
 EMBEDDING = 512
@@ -218,10 +224,13 @@ def steps_table(quick: bool, info: dict) -> tuple[str, list[dict], list[Target]]
                     measured["train_warmup_s"],
                 ]
             )
-            if size == (240, 320) and name == FAST and batch == max(b for s, b in CASES if s == size):
-                targets.append(
-                    Target("320x240 step, share of the bf16 matrix peak", train_gflops / peak["bf16"], 0.10)
-                )
+            if size == (240, 320) and batch == max(b for s, b in CASES if s == size):
+                if NATIVE_BF16 and name == FAST:
+                    share = train_gflops / peak["bf16"]
+                    targets.append(Target("320x240 step, share of the bf16 matrix peak", share, 0.10))
+                elif not NATIVE_BF16 and name == "fp32":
+                    share = train_gflops / peak["fp32"]
+                    targets.append(Target("320x240 step, share of the fp32 peak", share, 0.25))
         print(
             f"{size[1]}x{size[0]}: {sum(n for _, n in macs) / 1e9:.2f} GMAC forward per sample; "
             + ", ".join(f"{name} {n / 1e6:.0f}M" for name, n in macs)
@@ -322,8 +331,11 @@ def epochs_table(work: Path, quick: bool) -> tuple[str, list[dict], list[Target]
                 }
             )
         rows.append([name, "default / fp32", epoch_ratio, embed_ratio, ""])
-        targets.append(Target(f"surgeme train epoch at {name}, default vs fp32", epoch_ratio, 2.0, unit="x"))
-        targets.append(Target(f"surgeme embed at {name}, default vs fp32", embed_ratio, 2.5, unit="x"))
+        epoch_bound, embed_bound = (2.0, 2.5) if NATIVE_BF16 else (0.8, 0.8)
+        targets += [
+            Target(f"surgeme train epoch at {name}, default vs fp32", epoch_ratio, epoch_bound, unit="x"),
+            Target(f"surgeme embed at {name}, default vs fp32", embed_ratio, embed_bound, unit="x"),
+        ]
     header = [
         "input",
         "setting",
@@ -334,21 +346,23 @@ def epochs_table(work: Path, quick: bool) -> tuple[str, list[dict], list[Target]
     return table(header, rows), records, targets
 
 
+QUALITY_SET = {"trials": 3, "seconds": 25.0}
+"""The quality check's Suturing set: the demo's surgeons and sizes, 3 trials of 25 s each (an expert's)."""
 QUALITY_WINDOWS = EmbedSettings(policy="sliding", hop=10)
-"""The quality check's windows. On the 127 segment windows of the demo's Suturing, the random-split
+"""The quality check's windows. On the 127 segment windows of the quality set's Suturing, the random-split
 accuracies of fp32 and bf16 encoders differed by 7 points in each of two seeds (and two fp32 seeds by 5),
 more than a 2-point target can resolve; on sliding windows every 10 frames (1,722) the same encoders
 differed by 0.5 and 2.4 points."""
 
 
 def quality_table(work: Path, quick: bool) -> tuple[str, list[dict], list[Target]]:
-    """The demo's Suturing encoder (train's defaults on the demo's store) in fp32 and with the default
+    """A Suturing encoder (train's defaults on the quality set's store) in fp32 and with the default
     precision: validation loss and gesture accuracy."""
     from surgeme.arguments import parse_size
     from surgeme.demo import DEFAULTS
 
     surgeons = ("B", "C", "D", "E") if quick else tuple(DEFAULTS["surgeons"].split(","))
-    trials, seconds = (1, 10) if quick else (DEFAULTS["trials"], DEFAULTS["seconds"])
+    trials, seconds = (1, 10) if quick else (QUALITY_SET["trials"], QUALITY_SET["seconds"])
     store = make_store(
         work / "quality",
         parse_size(DEFAULTS["store_size"]),
@@ -448,7 +462,9 @@ def main() -> int:
         text += "\n\n" + epochs_text
         targets += epoch_targets
         data["epochs"] = epochs
-        if not args.skip_quality:
+        if not NATIVE_BF16:
+            text += "\n\nNo native bf16 on this CPU: the default computes in fp32; no equal-quality runs."
+        elif not args.skip_quality:
             quality_text, quality, quality_targets = quality_table(work, args.quick)
             text += "\n\n" + quality_text
             targets += quality_targets
