@@ -18,7 +18,7 @@ Targets where the CPU has native bf16 (AVX-512 BF16 or AMX): epochs at 160x120 a
 embedding >= 2.5x; the 320x240 step >= 10% of the bf16 matrix peak; the fast setting within 2% of fp32's
 validation loss and 2 points of its accuracy. Where it has none, the default is fp32 (emulated bf16 would
 be slower: 0.06x fp32 on an AMD EPYC with AVX2), so the targets are that the default runs as fast as fp32
-(epochs and embedding >= 0.8x: both compute the same, and two such timings differed by up to 10%) and
+(epochs and embedding >= 0.8x: both compute the same, and such timings differed by up to 13%) and
 that the fp32 320x240 step reaches 25% of the fp32 peak; the equal-quality runs are left out.
 """
 
