@@ -71,6 +71,8 @@ as the retained heap (40.4 against 39.3 samples/s at 320x240, batch 32), which w
 FAST = "bf16 + channels-last"
 NATIVE_BF16 = native_bf16(torch.device("cpu"))
 """Whether ``--precision auto`` means bf16 on this CPU: which targets apply."""
+STEP_TARGET = (FAST, "bf16 matrix", 0.10) if NATIVE_BF16 else ("fp32", "fp32", 0.25)
+"""The variant of the default's way on this CPU, the peak its 320x240 step is held to, and the share."""
 CASES = [((240, 320), 8), ((240, 320), 32), ((60, 80), 32)]
 """(height, width), batch: the paper's 320x240 input at batch 8 and 32, and the demo's 80x60 input."""
 EMBEDDING = 512
@@ -179,6 +181,7 @@ def _rates(name: str, action, batch: int, seconds: float) -> dict[str, float]:
 
 def steps_table(quick: bool, info: dict) -> tuple[str, list[dict], list[Target]]:
     peak = peaks(info)
+    checked, peak_label, bound = STEP_TARGET
     rows, records, targets = [], [], []
     for size, batch in CASES[-1:] if quick else CASES:
         model = FlowToKinematics(1, size, EMBEDDING, 76)
@@ -198,6 +201,7 @@ def steps_table(quick: bool, info: dict) -> tuple[str, list[dict], list[Target]]
             base = base or measured
             train_gflops = measured["train"] * train_flop / 1e9
             peak_name = "bf16" if variant["dtype"] == torch.bfloat16 else "fp32"
+            share_of_peak = train_gflops / peak[peak_name]
             records.append(
                 {
                     "input": f"{size[1]}x{size[0]}",
@@ -206,7 +210,7 @@ def steps_table(quick: bool, info: dict) -> tuple[str, list[dict], list[Target]]
                     **measured,
                     "train_gflops": train_gflops,
                     "embed_gflops": measured["embed"] * embed_flop / 1e9,
-                    "train_share_of_peak": train_gflops / peak[peak_name],
+                    "train_share_of_peak": share_of_peak,
                     "peak": peak_name,
                 }
             )
@@ -220,17 +224,12 @@ def steps_table(quick: bool, info: dict) -> tuple[str, list[dict], list[Target]]
                     measured["embed"],
                     measured["embed"] / base["embed"],
                     train_gflops,
-                    f"{train_gflops / peak[peak_name]:.1%} of {peak_name}",
+                    f"{share_of_peak:.1%} of {peak_name}",
                     measured["train_warmup_s"],
                 ]
             )
-            if size == (240, 320) and batch == max(b for s, b in CASES if s == size):
-                if NATIVE_BF16 and name == FAST:
-                    share = train_gflops / peak["bf16"]
-                    targets.append(Target("320x240 step, share of the bf16 matrix peak", share, 0.10))
-                elif not NATIVE_BF16 and name == "fp32":
-                    share = train_gflops / peak["fp32"]
-                    targets.append(Target("320x240 step, share of the fp32 peak", share, 0.25))
+            if size == (240, 320) and name == checked and batch == max(b for s, b in CASES if s == size):
+                targets.append(Target(f"320x240 step, share of the {peak_label} peak", share_of_peak, bound))
         print(
             f"{size[1]}x{size[0]}: {sum(n for _, n in macs) / 1e9:.2f} GMAC forward per sample; "
             + ", ".join(f"{name} {n / 1e6:.0f}M" for name, n in macs)
@@ -346,8 +345,8 @@ def epochs_table(work: Path, quick: bool) -> tuple[str, list[dict], list[Target]
     return table(header, rows), records, targets
 
 
-QUALITY_SET = {"trials": 3, "seconds": 25.0}
-"""The quality check's Suturing set: the demo's surgeons and sizes, 3 trials of 25 s each (an expert's)."""
+QUALITY_SET = (3, 25.0)
+"""The quality check's Suturing set: the demo's surgeons and sizes, 3 trials each of 25 s (an expert's)."""
 QUALITY_WINDOWS = EmbedSettings(policy="sliding", hop=10)
 """The quality check's windows. On the 127 segment windows of the quality set's Suturing, the random-split
 accuracies of fp32 and bf16 encoders differed by 7 points in each of two seeds (and two fp32 seeds by 5),
@@ -362,7 +361,7 @@ def quality_table(work: Path, quick: bool) -> tuple[str, list[dict], list[Target
     from surgeme.demo import DEFAULTS
 
     surgeons = ("B", "C", "D", "E") if quick else tuple(DEFAULTS["surgeons"].split(","))
-    trials, seconds = (1, 10) if quick else (QUALITY_SET["trials"], QUALITY_SET["seconds"])
+    trials, seconds = (1, 10) if quick else QUALITY_SET
     store = make_store(
         work / "quality",
         parse_size(DEFAULTS["store_size"]),
