@@ -25,7 +25,7 @@ demo: $(STAMP)
 
 # Every bench, run one after another; each exits non-zero when it misses a target (or is missing).
 # All of them run before the target fails, naming those that failed. `make bench BENCH_ARGS=--quick`.
-BENCHES := bench/ingest.py bench/stream.py bench/train.py bench/online.py bench/proxy.py
+BENCHES := bench/ingest.py bench/stream.py bench/train.py bench/online.py bench/proxy.py bench/recipe.py
 
 bench: $(STAMP)
 	@failed=""; \

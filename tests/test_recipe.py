@@ -2,7 +2,8 @@
 expert's 40 s each, flow at 160x120): in 4 epochs the held-out-surgeon validation loss ends below the
 trivial predictor's by a margin. docs/recipes.md has the measured values (0.912 of trivial here, 0.805
 to 0.878 with other validation surgeons, 0.860 on average; the paper's recipe ended 2% below trivial on
-a set like this one)."""
+a set like this one). This is the hardest of the four draws ``bench/recipe.py`` measures, and the bench
+holds their mean to 10% below trivial; one draw is what the suite can afford."""
 
 from __future__ import annotations
 

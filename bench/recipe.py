@@ -1,0 +1,125 @@
+"""How far below the trivial predictor the default recipe's held-out-surgeon loss ends, draw by draw.
+
+    .venv/bin/python bench/recipe.py [--quick] [--seeds N]
+
+Builds the 16-trial Suturing set that ``tests/test_recipe.py`` trains on (8 surgeons x 2 trials of an
+expert's 40 s, video 320x240, flow 160x120 by DIS) and trains on it for 4 epochs once per seed 0 .. N-1,
+with train's defaults and with the release's first recipe (the learner at 80x60 and Adam 1e-4, the rest
+the same: the simple way, which ended 2% below trivial on a set like this one). A seed draws the two
+held-out surgeons, the initialisation and the window order; which two surgeons are held out moves the
+result more than any recipe change measured on this set (docs/recipes.md, "How fast the defaults learn"),
+so one draw says little, and the test holds only one. The table has each draw's held-out loss at the last
+epoch as a fraction of the trivial predictor's on the same windows, for both recipes.
+
+Targets: the defaults' mean over the draws at least 10% below trivial (at most 0.90 of it), and below the
+release's first recipe on the same draws (the ratio of the two means under 1).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+from common import Target, finish, table
+
+from surgeme.ingest.pipeline import ingest_tree
+from surgeme.ingest.settings import IngestSettings
+from surgeme.learners.run_folder import SETTINGS_FILE
+from surgeme.learners.settings import TrainSettings
+from surgeme.learners.train import train
+from surgeme.synth import SynthSettings, generate
+
+EPOCHS = 4
+MARGIN = 0.10
+"""The defaults' held-out loss must end at least this fraction below trivial, on average over the draws."""
+RECIPES = {
+    "defaults": TrainSettings(epochs=EPOCHS),
+    "release's first (80x60, Adam 1e-4)": TrainSettings(epochs=EPOCHS, size=(80, 60), lr=1e-4),
+}
+
+
+def held_out_ratio(store: Path, run: Path, settings: TrainSettings) -> tuple[float, str, list[float]]:
+    """The last epoch's held-out loss over trivial, the held-out surgeons, and the ratio at every epoch."""
+    metrics = train(store, run, settings, progress=False)
+    ratios = (metrics["val_loss"] / metrics["trivial_val_loss"]).tolist()
+    surgeons = json.loads((run / SETTINGS_FILE).read_text())["val_surgeons_used"]
+    return ratios[-1], ",".join(surgeons), ratios
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="two draws (seeds 0 and 1) instead of --seeds")
+    parser.add_argument("--seeds", type=int, default=4, help="draws of the held-out surgeons (seeds 0..N-1)")
+    args = parser.parse_args()
+    seeds = range(2 if args.quick else args.seeds)
+    started = time.perf_counter()
+    results: dict[str, list[dict]] = {name: [] for name in RECIPES}
+    with tempfile.TemporaryDirectory(prefix="surgeme-recipe-") as tmp:
+        work = Path(tmp)
+        root, store = work / "jigsaws", work / "store"
+        synth = SynthSettings(
+            tasks=("Suturing",), trials=2, seconds=40, size=(320, 240), quirks=False, workers=2
+        )
+        generate(root, synth, progress=False)
+        report = ingest_tree(
+            root, store, IngestSettings(size=(160, 120), flow="dis", workers=2), progress=False
+        )
+        assert report.exit_status == 0, report.failed
+        for seed in seeds:
+            for index, (name, recipe) in enumerate(RECIPES.items()):
+                begun = time.perf_counter()
+                run = work / f"run-{seed}-{index}"
+                ratio, surgeons, epochs = held_out_ratio(store, run, dataclasses.replace(recipe, seed=seed))
+                results[name].append(
+                    {
+                        "seed": seed,
+                        "held_out": surgeons,
+                        "ratio": ratio,
+                        "epochs": epochs,
+                        "seconds": time.perf_counter() - begun,
+                    }
+                )
+    (default, simple) = (results[name] for name in RECIPES)
+    rows = [
+        [
+            d["seed"],
+            d["held_out"],
+            d["ratio"],
+            s["ratio"],
+            d["ratio"] / s["ratio"],
+            d["seconds"],
+            s["seconds"],
+        ]
+        for d, s in zip(default, simple, strict=True)
+    ]
+    means = [statistics.mean(r["ratio"] for r in results[name]) for name in RECIPES]
+    rows.append(["mean", "", means[0], means[1], means[0] / means[1], None, None])
+    text = table(
+        [
+            "seed",
+            "held-out surgeons",
+            "defaults: loss / trivial",
+            "release's first: loss / trivial",
+            "defaults / release's first",
+            "defaults s",
+            "release's first s",
+        ],
+        rows,
+    )
+    targets = [
+        Target(
+            "defaults' held-out loss over trivial, mean over the draws", means[0], 1 - MARGIN, at_least=False
+        ),
+        Target("defaults' mean over the release's first recipe's", means[0] / means[1], 1.0, at_least=False),
+    ]
+    data = {"epochs": EPOCHS, "seeds": list(seeds), "quick": args.quick, "runs": results}
+    return finish("recipe", text, targets, data, started)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
