@@ -5,7 +5,7 @@
 Builds the 16-trial Suturing set that ``tests/test_recipe.py`` trains on (8 surgeons x 2 trials of an
 expert's 40 s, video 320x240, flow 160x120 by DIS) and trains on it for 4 epochs once per seed 0 .. N-1,
 with train's defaults and with the release's first recipe (the learner at 80x60 and Adam 1e-4, the rest
-the same: the simple way, which ended 2% below trivial on a set like this one). A seed draws the two
+the same: the simple way). A seed draws the two
 held-out surgeons, the initialisation and the window order; which two surgeons are held out moves the
 result more than any recipe change measured on this set (docs/recipes.md, "How fast the defaults learn"),
 so one draw says little, and the test holds only one. The table has each draw's held-out loss at the last
@@ -56,6 +56,8 @@ def main() -> int:
     parser.add_argument("--quick", action="store_true", help="two draws (seeds 0 and 1) instead of --seeds")
     parser.add_argument("--seeds", type=int, default=4, help="draws of the held-out surgeons (seeds 0..N-1)")
     args = parser.parse_args()
+    if args.seeds < 1:
+        parser.error("--seeds must be at least 1")
     seeds = range(2 if args.quick else args.seeds)
     started = time.perf_counter()
     results: dict[str, list[dict]] = {name: [] for name in RECIPES}

@@ -1,9 +1,10 @@
 """The default recipe learns on a synthetic Suturing set of 16 trials (8 surgeons, 2 trials of an
 expert's 40 s each, flow at 160x120): in 4 epochs the held-out-surgeon validation loss ends below the
-trivial predictor's by a margin. docs/recipes.md has the measured values (0.912 of trivial here, 0.805
-to 0.878 with other validation surgeons, 0.860 on average; the paper's recipe ended 2% below trivial on
-a set like this one). This is the hardest of the four draws ``bench/recipe.py`` measures, and the bench
-holds their mean to 10% below trivial; one draw is what the suite can afford."""
+trivial predictor's by a margin. docs/recipes.md has the measured values (0.912 of trivial here with
+bf16, 0.903 in fp32, where the release's first recipe, the learner at 80x60 with Adam 1e-4, ends at
+0.931; 0.805 to 0.878 with other validation surgeons). This is the hardest of the four draws
+``bench/recipe.py`` measures, and the bench holds their mean to 10% below trivial; one draw is what the
+suite can afford."""
 
 from __future__ import annotations
 
