@@ -27,12 +27,10 @@ from pathlib import Path
 
 from common import Target, finish, table
 
-from surgeme.ingest.pipeline import ingest_tree
-from surgeme.ingest.settings import IngestSettings
 from surgeme.learners.run_folder import SETTINGS_FILE
 from surgeme.learners.settings import TrainSettings
 from surgeme.learners.train import train
-from surgeme.synth import SynthSettings, generate
+from tests.synthetic import recipe_store
 
 EPOCHS = 4
 MARGIN = 0.10
@@ -63,15 +61,7 @@ def main() -> int:
     results: dict[str, list[dict]] = {name: [] for name in RECIPES}
     with tempfile.TemporaryDirectory(prefix="surgeme-recipe-") as tmp:
         work = Path(tmp)
-        root, store = work / "jigsaws", work / "store"
-        synth = SynthSettings(
-            tasks=("Suturing",), trials=2, seconds=40, size=(320, 240), quirks=False, workers=2
-        )
-        generate(root, synth, progress=False)
-        report = ingest_tree(
-            root, store, IngestSettings(size=(160, 120), flow="dis", workers=2), progress=False
-        )
-        assert report.exit_status == 0, report.failed
+        store = recipe_store(work)
         for seed in seeds:
             for index, (name, recipe) in enumerate(RECIPES.items()):
                 begun = time.perf_counter()

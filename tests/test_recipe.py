@@ -15,7 +15,7 @@ import pytest
 
 from surgeme.learners.settings import TrainSettings
 from surgeme.learners.train import train
-from tests.synthetic import ingest, make_tree
+from tests.synthetic import recipe_store
 
 MARGIN = 0.08
 """The validation loss must end at least this fraction below trivial."""
@@ -23,12 +23,7 @@ MARGIN = 0.08
 
 @pytest.fixture(scope="module")
 def sixteen(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    base = tmp_path_factory.mktemp("recipe")
-    make_tree(
-        base / "jigsaws", tasks=["Suturing"], trials=2, seconds=40, size=(320, 240), workers=2, quirks=False
-    )
-    assert ingest(base / "jigsaws", base / "store", flow="dis", workers=2).exit_status == 0
-    return base / "store"
+    return recipe_store(tmp_path_factory.mktemp("recipe"))
 
 
 def test_the_defaults_end_below_trivial_in_four_epochs(sixteen: Path, tmp_path: Path) -> None:
