@@ -5,11 +5,11 @@
 Builds the 16-trial Suturing set that ``tests/test_recipe.py`` trains on (8 surgeons x 2 trials of an
 expert's 40 s, video 320x240, flow 160x120 by DIS) and trains on it for 4 epochs once per seed 0 .. N-1,
 with train's defaults and with the release's first recipe (the learner at 80x60 and Adam 1e-4, the rest
-the same: the simple way). A seed draws the two
-held-out surgeons, the initialisation and the window order; which two surgeons are held out moves the
-result more than any recipe change measured on this set (docs/recipes.md, "How fast the defaults learn"),
-so one draw says little, and the test holds only one. The table has each draw's held-out loss at the last
-epoch as a fraction of the trivial predictor's on the same windows, for both recipes.
+the same: the simple way). A seed draws the two held-out surgeons, the initialisation and the window
+order; which two surgeons are held out moves the result more than any recipe change measured on this set
+(docs/recipes.md, "How fast the defaults learn"), so one draw says little, and the test holds only one.
+The table has each draw's held-out loss at the last epoch as a fraction of the trivial predictor's on the
+same windows, for both recipes.
 
 Targets: the defaults' mean over the draws at least 10% below trivial (at most 0.90 of it), and below the
 release's first recipe on the same draws (the ratio of the two means under 1).
@@ -41,12 +41,11 @@ RECIPES = {
 }
 
 
-def held_out_ratio(store: Path, run: Path, settings: TrainSettings) -> tuple[float, str, list[float]]:
-    """The last epoch's held-out loss over trivial, the held-out surgeons, and the ratio at every epoch."""
+def held_out_ratios(store: Path, run: Path, settings: TrainSettings) -> tuple[list[float], str]:
+    """The held-out loss over trivial at every epoch, and the held-out surgeons the run chose."""
     metrics = train(store, run, settings, progress=False)
-    ratios = (metrics["val_loss"] / metrics["trivial_val_loss"]).tolist()
     surgeons = json.loads((run / SETTINGS_FILE).read_text())["val_surgeons_used"]
-    return ratios[-1], ",".join(surgeons), ratios
+    return (metrics["val_loss"] / metrics["trivial_val_loss"]).tolist(), ",".join(surgeons)
 
 
 def main() -> int:
@@ -66,12 +65,12 @@ def main() -> int:
             for index, (name, recipe) in enumerate(RECIPES.items()):
                 begun = time.perf_counter()
                 run = work / f"run-{seed}-{index}"
-                ratio, surgeons, epochs = held_out_ratio(store, run, dataclasses.replace(recipe, seed=seed))
+                epochs, surgeons = held_out_ratios(store, run, dataclasses.replace(recipe, seed=seed))
                 results[name].append(
                     {
                         "seed": seed,
                         "held_out": surgeons,
-                        "ratio": ratio,
+                        "ratio": epochs[-1],
                         "epochs": epochs,
                         "seconds": time.perf_counter() - begun,
                     }
