@@ -2,14 +2,13 @@
 
     .venv/bin/python bench/recipe.py [--quick] [--seeds N]
 
-Builds the 16-trial Suturing set that ``tests/test_recipe.py`` trains on (8 surgeons x 2 trials of an
-expert's 40 s, video 320x240, flow 160x120 by DIS) and trains on it for 4 epochs once per seed 0 .. N-1,
-with train's defaults and with the release's first recipe (the learner at 80x60 and Adam 1e-4, the rest
-the same: the simple way). A seed draws the two held-out surgeons, the initialisation and the window
-order; which two surgeons are held out moves the result more than any recipe change measured on this set
-(docs/recipes.md, "How fast the defaults learn"), so one draw says little, and the test holds only one.
-The table has each draw's held-out loss at the last epoch as a fraction of the trivial predictor's on the
-same windows, for both recipes.
+Builds a 16-trial Suturing set (8 surgeons x 2 trials of an expert's 40 s, video 320x240, flow 160x120
+by DIS) and trains on it for 4 epochs once per seed 0 .. N-1, with train's defaults and with the
+release's first recipe (the learner at 80x60 and Adam 1e-4, the rest the same: the simple way). A seed
+draws the two held-out surgeons, the initialisation and the window order; which two surgeons are held
+out moves the result more than any recipe change measured on this set (docs/recipes.md, "How fast the
+defaults learn"), so one draw says little. The table has each draw's held-out loss at the last epoch as
+a fraction of the trivial predictor's on the same windows, for both recipes.
 
 Targets: the defaults' mean over the draws at least 10% below trivial (at most 0.90 of it), and below the
 release's first recipe on the same draws (the ratio of the two means under 1).
@@ -30,7 +29,7 @@ from common import Target, finish, table
 from surgeme.learners.run_folder import SETTINGS_FILE
 from surgeme.learners.settings import TrainSettings
 from surgeme.learners.train import train
-from tests.synthetic import recipe_store
+from tests.synthetic import ingest, make_tree
 
 EPOCHS = 4
 MARGIN = 0.10
@@ -39,6 +38,16 @@ RECIPES = {
     "defaults": TrainSettings(epochs=EPOCHS),
     "release's first (80x60, Adam 1e-4)": TrainSettings(epochs=EPOCHS, size=(80, 60), lr=1e-4),
 }
+
+
+def recipe_store(base: Path) -> Path:
+    """The 16-trial Suturing store the default recipe is held to."""
+    make_tree(
+        base / "jigsaws", tasks=["Suturing"], trials=2, seconds=40, size=(320, 240), workers=2, quirks=False
+    )
+    report = ingest(base / "jigsaws", base / "store", flow="dis", workers=2)
+    assert report.exit_status == 0, report.failed
+    return base / "store"
 
 
 def held_out_ratios(store: Path, run: Path, settings: TrainSettings) -> tuple[list[float], str]:

@@ -20,14 +20,3 @@ def ingest(root: Path | str, store: Path | str, *, progress: bool = False, **set
     options = {k: settings.pop(k) for k in ("prune", "verify", "wait") if k in settings}
     values = {"size": (160, 120), "workers": 1} | settings
     return ingest_tree(root, store, IngestSettings(**values), progress=progress, **options)
-
-
-def recipe_store(base: Path) -> Path:
-    """The 16-trial Suturing store the default recipe is held to (``tests/test_recipe.py`` and
-    ``bench/recipe.py``): 8 surgeons x 2 trials of an expert's 40 s, video 320x240, flow 160x120 by DIS."""
-    make_tree(
-        base / "jigsaws", tasks=["Suturing"], trials=2, seconds=40, size=(320, 240), workers=2, quirks=False
-    )
-    report = ingest(base / "jigsaws", base / "store", flow="dis", workers=2)
-    assert report.exit_status == 0, report.failed
-    return base / "store"

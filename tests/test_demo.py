@@ -16,11 +16,12 @@ TINY = [
     "--seconds", "6",
     "--video-size", "160x120",
     "--store-size", "160x120",
-    "--learner-size", "80x60",
+    "--learner-size", "40x30",
     "--epochs", "1",
     "--embedding-dim", "16",
     "--workers", "1",
     "--trees", "10",
+    "--segment-hop", "10",
 ]  # fmt: skip
 
 

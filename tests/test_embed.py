@@ -12,8 +12,6 @@ from surgeme.learners.train import train
 from surgeme.store import FOLD_COLUMNS, make_windows, open_store
 from surgeme.store.embeddings import EMBEDDING_COLUMNS, UNTRAINED, read_embeddings
 
-pytest_plugins = ["tests.test_store_fixtures"]  # the tiny_store fixture
-
 
 @pytest.fixture(scope="module")
 def suturing_run(tiny_store, tmp_path_factory):

@@ -12,8 +12,6 @@ from surgeme.errors import SurgemeError
 from surgeme.experiment.plan import read_plan
 from surgeme.experiment.run import paired
 
-pytest_plugins = ["tests.test_store_fixtures"]  # the tiny_store fixture
-
 RECIPE = 'size = "32x24"\nepochs = 1\nbatch-size = 8\nembedding_dim = 8\nlr = 1e-4\n'
 EVALUATE = (
     '[evaluate]\ntrees = 5\nprotocols = ["random", "louo"]\ntargets = ["gesture"]\n'
@@ -63,7 +61,7 @@ def test_an_experiment_ranks_its_recipes_and_resumes(tiny_store, tmp_path, capsy
     )
     assert main(["experiment", str(first), str(out), "--quiet"]) == 0
     assert "report at" in capsys.readouterr().out
-    ranking = json.loads((out / "experiment.json").read_text())["ranking"]
+    ranking = json.loads((out / "results.json").read_text())["ranking"]
     names = {row["recipe"] for row in ranking}
     assert {"small", "motion", "small (untrained)", "motion (untrained)", "raw kinematics"} == names
     louo = [row["louo_mean"] for row in ranking if row["louo_mean"] is not None]
@@ -88,7 +86,7 @@ def test_an_experiment_ranks_its_recipes_and_resumes(tiny_store, tmp_path, capsy
     assert main(["experiment", str(plan(tmp_path, tiny_store, *recipes)), str(out), "--quiet"]) == 0
     again = mtimes("runs/*/checkpoint.pt") | mtimes("embeddings/*.parquet")
     assert {k: again[k] for k in done} == done  # the finished recipes are reused, only the new one runs
-    assert len(json.loads((out / "experiment.json").read_text())["ranking"]) == 7
+    assert len(json.loads((out / "results.json").read_text())["ranking"]) == 7
 
 
 def test_recipes_are_compared_surgeon_by_surgeon_over_the_folds_both_have():

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
@@ -26,8 +27,6 @@ from surgeme.learners.run_folder import CHECKPOINT
 from surgeme.learners.settings import EmbedSettings, TrainSettings
 from surgeme.learners.train import StepLimitReached, train
 from surgeme.store import make_windows, open_store
-
-pytest_plugins = ["tests.test_store_fixtures"]  # the tiny_store and stereo_store fixtures
 
 TINY = TrainSettings(
     tasks=("Suturing",),
@@ -97,6 +96,17 @@ def test_training_brings_validation_loss_below_the_trivial_predictor(tiny_store,
     assert {"seconds", "samples_per_second", "data_wait_share"} <= set(written.columns)
     assert len(written) == 6 and (tmp_path / "run" / "loss.png").stat().st_size > 0
     assert (tmp_path / "run" / "settings.json").exists()
+
+
+def test_the_default_recipe_runs_an_epoch_at_the_stores_size(tiny_store, tmp_path):
+    """A smoke test of train's defaults; how far they learn is ``bench/recipe.py``'s to measure."""
+    settings = dataclasses.replace(TrainSettings(), epochs=1, tasks=("Suturing",))
+    metrics = train(tiny_store, tmp_path / "run", settings, progress=False)
+    recorded = json.loads((tmp_path / "run" / "settings.json").read_text())
+    assert recorded["size"] == [160, 120] and recorded["embedding_dim"] == 256 and recorded["hop"] == 20
+    final = metrics.iloc[-1]
+    assert len(metrics) == 1 and 0 < final["train_loss"] < 10 and 0 < final["val_loss"] < 10
+    assert final["trivial_val_loss"] > 0 and (tmp_path / "run" / CHECKPOINT).is_file()
 
 
 def _weights(run: Path) -> dict[str, torch.Tensor]:
@@ -224,14 +234,29 @@ def test_the_bf16_input_is_what_autocast_makes_of_the_fp32_input():
     assert torch.equal(fast, reference.to(torch.bfloat16))
 
 
-def test_pooling_before_relu_computes_what_relu_before_pooling_does():
+def test_the_encoder_computes_the_papers_conv_relu_pool_order():
+    """The encoder pools before its ReLUs (a quarter of the ReLU work); max commutes with the monotone
+    ReLU, so the model's outputs and gradients are those of the paper's conv-ReLU-pool stack with the same
+    weights."""
     torch.manual_seed(0)
-    x = torch.randn(4, 8, 15, 17, requires_grad=True)
-    ours = torch.nn.Sequential(torch.nn.MaxPool2d(2, ceil_mode=True), torch.nn.ReLU())
-    papers = torch.nn.Sequential(torch.nn.ReLU(), torch.nn.MaxPool2d(2, ceil_mode=True))
-    outputs = [layers(x) for layers in (ours, papers)]
-    grads = [torch.autograd.grad((y**2).sum() + y.sum(), x)[0] for y in outputs]
-    assert torch.equal(outputs[0], outputs[1]) and torch.equal(grads[0], grads[1])
+    model = FlowToKinematics(1, (30, 34), embedding_dim=8, n_targets=14, decoder_hidden=16)
+    flow = torch.randn(3, 25, 2, 30, 34)
+
+    def papers(x: torch.Tensor) -> torch.Tensor:
+        x = x.flatten(1, 2)
+        for conv in (m for m in model.encoder.features if isinstance(m, torch.nn.Conv2d)):
+            x = torch.nn.functional.max_pool2d(torch.relu(conv(x)), 2, ceil_mode=True)
+        return model.decoder(model.encoder.head(x.flatten(1)))
+
+    outputs, grads = [], []
+    for forward in (model, papers):
+        model.zero_grad()
+        out = forward(flow)
+        ((out**2).sum() + out.sum()).backward()
+        outputs.append(out.detach())
+        grads.append(model.encoder.features[0].weight.grad.clone())
+    assert any(isinstance(m, torch.nn.MaxPool2d) for m in model.encoder.features)
+    assert torch.allclose(outputs[0], outputs[1], atol=1e-6) and torch.allclose(grads[0], grads[1], atol=1e-5)
 
 
 _FAULTS = """

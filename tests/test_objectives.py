@@ -1,5 +1,6 @@
-"""Each objective learns on a tiny store: its validation loss ends below its trivial value; the contrastive
-loss leaves overlapping windows out of the negatives; images add their channels."""
+"""Each objective learns on a tiny store (regression in test_learn): its validation loss ends below its
+trivial value; the contrastive loss leaves overlapping windows out of the negatives; images add their
+channels."""
 
 from __future__ import annotations
 
@@ -13,22 +14,23 @@ from surgeme.learners.settings import TrainSettings
 from surgeme.learners.train import train
 from surgeme.store import make_windows, open_store, with_future
 
-pytest_plugins = ["tests.test_store_fixtures"]  # the tiny_store fixture
 
-
-@pytest.mark.parametrize(("objective", "epochs"), [("regress", 4), ("predict", 4), ("contrastive", 4)])
-def test_each_objective_ends_below_its_trivial_value(tiny_store, tmp_path, objective, epochs):
+@pytest.mark.parametrize(
+    ("objective", "recipe"),
+    [("predict", {"epochs": 4, "hop": 10, "lr": 3e-4}), ("contrastive", {"epochs": 2, "hop": 5, "lr": 1e-4})],
+    ids=["predict", "contrastive"],
+)
+def test_the_other_objectives_end_below_their_trivial_value(tiny_store, tmp_path, objective, recipe):
+    """Prediction and contrast; regression, the default, is ``test_learn``'s (10% below trivial)."""
     settings = TrainSettings(
         tasks=("Suturing",),
         size=(40, 30),
-        epochs=epochs,
         batch_size=16,
-        lr=1e-4,
         embedding_dim=32,
         policy="sliding",
-        hop=5,
         targets="motion",
         objective=objective,
+        **recipe,
     )
     metrics = train(tiny_store, tmp_path / objective, settings, progress=False)
     last = metrics.iloc[-1]

@@ -21,8 +21,6 @@ from surgeme.store import open_store
 from surgeme.store.flow import flow_function
 from surgeme.store.format import TOPIC_PREDICTED, TOPIC_PROBABILITIES, frame_time_ns
 
-pytest_plugins = ["tests.test_store_fixtures", "tests.test_segmentation_fixtures"]
-
 
 def _trial_file(store: Path) -> Path:
     opened = open_store(store)

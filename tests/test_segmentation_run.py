@@ -27,7 +27,6 @@ from surgeme.store.format import (
 )
 from surgeme.store.store import Store
 
-pytest_plugins = ["tests.test_store_fixtures", "tests.test_segmentation_fixtures"]
 
 
 def test_segment_scores_every_feature_set_protocol_and_model(segmented, tiny_store):

@@ -27,8 +27,6 @@ from surgeme.store import (
 from surgeme.store.format import FLOW_SCALE
 from surgeme.store.mcap_reader import read_flow
 
-pytest_plugins = ["tests.test_store_fixtures"]  # the tiny_store and tiny_tree fixtures
-
 
 def test_open_store_tables(tiny_store):
     store = open_store(tiny_store)

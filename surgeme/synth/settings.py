@@ -9,6 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from surgeme.errors import SurgemeError
+from surgeme.numbers import require_finite
 from surgeme.vocabulary import SURGEONS, TASKS
 
 QUIRK_MIN_TRIALS = 10
@@ -44,7 +45,7 @@ class Knobs:
     """Where the endoscope was set up for each surgeon (``surgeme.synth.placement``): at 1 the rig is
     turned 15 degrees about the vertical, tilted and rolled 5, 10% nearer or farther and 1 cm aside
     (standard deviations), and a fifth of that again per trial. Off by default: at 1 release-sized
-    Knot_Tying scores like the release, but the 16-trial Suturing set of tests/test_recipe.py no longer
+    Knot_Tying scores like the release, but the 16-trial Suturing set of bench/recipe.py no longer
     learns to 8% below trivial in 4 epochs (docs/recipes.md)."""
 
 
@@ -74,6 +75,7 @@ class SynthSettings:
     """Parallel processes."""
 
     def check(self) -> None:
+        require_finite(self)
         for task in self.tasks:
             if task not in TASKS:
                 raise SurgemeError(f"unknown task {task!r} (expected some of {','.join(TASKS)})")
