@@ -1,4 +1,4 @@
 """surgeme: self-supervised representations of robotic surgery recordings (JIGSAWS video and kinematics),
 and honest measurements of what they know."""
 
-__version__ = "0.2.0"
+__version__ = "0.3.0"

@@ -5,13 +5,14 @@ from __future__ import annotations
 import argparse
 
 from surgeme.errors import SurgemeError
+from surgeme.numbers import ascii_digits
 from surgeme.vocabulary import CAMERA_CHOICES, TASKS
 
 
 def parse_size(text: str, minimum: int = 1) -> tuple[int, int]:
     """``"320x240"`` -> (320, 240): width then height, each at least ``minimum`` pixels."""
     width, sep, height = text.strip().lower().partition("x")
-    if not (sep and width.strip().isdigit() and height.strip().isdigit()):
+    if not (sep and ascii_digits(width.strip()) and ascii_digits(height.strip())):
         raise SurgemeError(f"size {text!r} is not WIDTHxHEIGHT, e.g. 320x240")
     if min(int(width), int(height)) < minimum:
         raise SurgemeError(f"size {text!r}: width and height must each be at least {minimum} pixels")

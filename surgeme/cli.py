@@ -8,7 +8,8 @@ read-only folder: ``OSError``) into one line on stderr and a non-zero exit statu
 
 Exit status: 0 success; 1 the command ran but some inputs failed (e.g. trials that could not be
 ingested, listed above the summary); 2 an error stopped the command (one line says why); 130
-interrupted (finished work is kept and the same command resumes).
+interrupted by Ctrl-C, 143 stopped by SIGTERM (what a batch scheduler sends before SIGKILL): either way
+the command's own cleanup runs, finished work is kept, and the same command resumes.
 """
 
 from __future__ import annotations
@@ -17,7 +18,11 @@ import argparse
 import errno
 import importlib
 import logging
+import signal
 import sys
+import threading
+from collections.abc import Iterator
+from contextlib import contextmanager
 
 import surgeme
 from surgeme import console
@@ -36,6 +41,9 @@ COMMANDS: dict[str, str] = {
     "experiment": "surgeme.experiment.command",
     "demo": "surgeme.demo",
 }
+
+NO_PROGRESS_REMOVED = "0.4.0"
+"""``--no-progress`` (replaced by ``-q/--quiet`` in 0.2.0) still works, with a warning, until this version."""
 
 log = logging.getLogger("surgeme.cli")  # not __name__: that is "__main__" under python -m
 
@@ -61,6 +69,11 @@ def _common() -> argparse.ArgumentParser:
     group = common.add_mutually_exclusive_group()
     group.add_argument("-v", "--verbose", action="store_true", help="also print debugging messages")
     group.add_argument("-q", "--quiet", action="store_true", help="print only warnings, errors and results")
+    common.add_argument(
+        "--no-progress",
+        action="store_true",
+        help=f"deprecated (removed in {NO_PROGRESS_REMOVED}): show no progress; use -q/--quiet",
+    )
     return common
 
 
@@ -94,12 +107,37 @@ def environment_fault(error: OSError) -> str:
     return f"{where}: {what}"
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised where the command is, so that it unwinds as it does on Ctrl-C."""
+
+
+def _terminate(signum: int, frame: object) -> None:
+    raise Terminated
+
+
+@contextmanager
+def sigterm_as_interrupt() -> Iterator[None]:
+    """Within the block, SIGTERM raises ``Terminated`` (a ``KeyboardInterrupt``) instead of killing the
+    process on the spot, so that every ``finally`` and ``with`` runs: temporaries are removed, locks
+    released. Only the main thread can take signals; elsewhere the block runs unchanged."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGTERM, _terminate)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     verbosity = console.VERBOSE if args.verbose else console.QUIET if args.quiet else console.NORMAL
-    console.configure(args.command, verbosity)
+    console.configure(args.command, verbosity, progress=not args.no_progress)
+    if args.no_progress:
+        log.warning(f"--no-progress is deprecated and goes in {NO_PROGRESS_REMOVED}: use -q/--quiet")
     try:
-        with console.redirected():
+        with sigterm_as_interrupt(), console.redirected():
             return int(args._run(args) or 0)
     except SurgemeError as error:
         log.error(" ".join(str(error).split()))
@@ -107,11 +145,10 @@ def main(argv: list[str] | None = None) -> int:
     except OSError as error:
         log.error(environment_fault(error))
         return 2
-    except KeyboardInterrupt:
-        log.error(
-            "interrupted; finished work is kept: run the same command again to resume (train: with --resume)"
-        )
-        return 130
+    except KeyboardInterrupt as stop:
+        what = "terminated" if isinstance(stop, Terminated) else "interrupted"
+        log.error(f"{what}; finished work is kept: run the same command again to resume (train: --resume)")
+        return 143 if isinstance(stop, Terminated) else 130
 
 
 if __name__ == "__main__":

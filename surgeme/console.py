@@ -21,7 +21,7 @@ LOG_EVERY_S = 10.0
 """Seconds between progress lines in a batch log."""
 
 QUIET, NORMAL, VERBOSE = -1, 0, 1
-_state = {"verbosity": NORMAL}
+_state = {"verbosity": NORMAL, "progress": True}
 
 
 class _Formatter(logging.Formatter):
@@ -53,9 +53,10 @@ class _StderrHandler(logging.StreamHandler):
         pass
 
 
-def configure(command: str = "", verbosity: int = NORMAL) -> None:
-    """Send the ``surgeme`` logger's messages to stderr: warnings only when quiet, debug when verbose."""
-    _state["verbosity"] = verbosity
+def configure(command: str = "", verbosity: int = NORMAL, progress: bool = True) -> None:
+    """Send the ``surgeme`` logger's messages to stderr: warnings only when quiet, debug when verbose;
+    ``progress=False`` shows no progress, whatever the verbosity."""
+    _state["verbosity"], _state["progress"] = verbosity, progress
     logger = logging.getLogger(LOGGER)
     for handler in list(logger.handlers):
         logger.removeHandler(handler)
@@ -83,7 +84,7 @@ class Progress:
         self.postfix = ""
         self._started = self._last = time.monotonic()
         self._bar = None
-        self._enabled = enabled and not quiet()
+        self._enabled = enabled and not quiet() and bool(_state["progress"])
         if self._enabled and _interactive():
             from tqdm import tqdm
 

@@ -22,7 +22,7 @@ from pathlib import Path
 
 from surgeme.arguments import comma_list
 from surgeme.errors import SurgemeError
-from surgeme.files import write_atomic
+from surgeme.files import RESULTS_FILE, write_atomic
 from surgeme.learners.settings import TrainSettings
 from surgeme.vocabulary import TASKS
 
@@ -180,7 +180,7 @@ def run(args: argparse.Namespace) -> int:
     evaluate_args += ["--trees", str(args.trees), "--segmentation", *map(str, segmented)]
     key = {
         "args": evaluate_args,
-        "inputs": _fingerprint(*outputs, *(s / "segmentation.json" for s in segmented)),
+        "inputs": _fingerprint(*outputs, *(s / RESULTS_FILE for s in segmented)),
     }
     stages.run("evaluate", key, lambda: main(["evaluate", *evaluate_args]))
 

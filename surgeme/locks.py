@@ -6,6 +6,10 @@ drops it when the process dies, however it dies, so a killed run never leaves a 
 lock, ``FOLDER/.surgeme.lock.owner`` names the holder (process, host, command, start time), so that a
 second writer is told who is writing instead of a bare "locked"; a stale owner file from a killed
 holder is simply overwritten by the next one.
+
+Taking the lock also clears the temporaries that dead writers left anywhere in the folder (a run killed
+with ``kill -9`` had no chance to remove its own), so every writing command cleans up after a killed
+predecessor on its next run.
 """
 
 from __future__ import annotations
@@ -22,6 +26,7 @@ from types import TracebackType
 from filelock import FileLock, Timeout
 
 from surgeme.errors import SurgemeError
+from surgeme.files import is_temporary, remove_abandoned
 
 log = logging.getLogger(__name__)
 
@@ -72,6 +77,7 @@ class WriterLock:
             "started": time.time(),
         }
         self.owner_path.write_text(json.dumps(owner))
+        remove_abandoned(p for p in self.folder.rglob(".*") if is_temporary(p))
 
     def release(self) -> None:
         self.owner_path.unlink(missing_ok=True)

@@ -76,7 +76,7 @@ CAMERAS: dict[str, str] = {"left": "capture1", "right": "capture2"}
 CAMERA_CHOICES: dict[str, tuple[str, ...]] = {"left": ("left",), "both": ("left", "right")}
 """A ``--cameras`` value -> the cameras it stands for, in channel order."""
 
-TRIAL_NAME = re.compile(r"^(?P<task>[A-Za-z_]+)_(?P<surgeon>[A-Z])(?P<number>\d{3})$")
+TRIAL_NAME = re.compile(r"^(?P<task>[A-Za-z_]+)_(?P<surgeon>[A-Z])(?P<number>[0-9]{3})$")
 
 
 def parse_trial_name(name: str) -> tuple[str, str, int]:

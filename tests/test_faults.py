@@ -27,23 +27,8 @@ from surgeme.files import is_temporary
 from surgeme.store import open_store
 from surgeme.store.inspect import validate
 from surgeme.store.store import store_files
+from tests.conftest import ROOT, SURGEME, copy_store, error_line, no_temporaries, start, surgeme
 from tests.synthetic import ingest, make_tree
-
-ROOT = Path(__file__).resolve().parent.parent
-SURGEME = [sys.executable, "-m", "surgeme.cli"]
-
-
-def surgeme(*argv: str | Path, **kwargs) -> subprocess.CompletedProcess:
-    """The command line in a process of its own, as a user runs it."""
-    return subprocess.run(
-        [*SURGEME, *map(str, argv)], capture_output=True, text=True, cwd=ROOT, timeout=600, **kwargs
-    )
-
-
-def start(*argv: str | Path) -> subprocess.Popen:
-    return subprocess.Popen(
-        [*SURGEME, *map(str, argv)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT
-    )
 
 
 def intact(store: Path) -> dict[str, int]:
@@ -52,19 +37,6 @@ def intact(store: Path) -> dict[str, int]:
     for path in files:
         validate(path)
     return {p.name: p.stat().st_mtime_ns for p in files}
-
-
-def no_temporaries(folder: Path) -> bool:
-    return not [p for p in folder.rglob("*") if is_temporary(p)]
-
-
-def error_line(result: subprocess.CompletedProcess) -> str:
-    """The one error line of a failed command (no traceback)."""
-    lines = result.stderr.strip().splitlines()
-    assert "Traceback" not in result.stderr, result.stderr
-    errors = [line for line in lines if ": error: " in line]
-    assert len(errors) == 1, result.stderr
-    return errors[0]
 
 
 def descendants(pid: int) -> set[int]:
@@ -105,11 +77,6 @@ def store(tree: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
     store = tmp_path_factory.mktemp("faults-store") / "store"
     assert ingest(tree, store, flow="dis").exit_status == 0
     return store
-
-
-def copy_store(store: Path, to: Path) -> Path:
-    shutil.copytree(store, to, ignore=shutil.ignore_patterns(".cache", ".surgeme.lock*"))
-    return to
 
 
 @pytest.fixture(scope="module")
@@ -162,6 +129,9 @@ def test_kill_9_of_a_parallel_ingest_leaves_no_process_and_the_next_run_complete
     os.kill(run.pid, signal.SIGKILL)
     run.wait(timeout=10)
     wait_for(lambda: not any(alive(pid) for pid in below), timeout=15)
+    left = [p for p in store.rglob("*") if is_temporary(p)]
+    assert left and not [p for p in left if p.suffix == ".mcap"]  # no half-written file looks like a trial
+    assert not [p for p in store.glob("*/*.mcap") if is_temporary(p)]
     again = surgeme("ingest", long_tree, store, "--size", "160x120", "--workers", "2")
     assert again.returncode == 0, again.stderr
     assert len(intact(store)) == 4 and no_temporaries(store)
@@ -371,8 +341,10 @@ def test_a_killed_checkpoint_save_leaves_nothing_after_the_next_run(store: Path,
     dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True)
     left = run / f".checkpoint.tmp{int(dead.stdout)}-0badc0de.pt"
     left.write_bytes(b"half a checkpoint")
+    ours = run / f".checkpoint.pt.tmp{int(dead.stdout)}-0badc0de"
+    ours.write_bytes(b"half a checkpoint")
     assert main([*args, "--epochs", "2", "--resume"]) == 0
-    assert not left.exists() and no_temporaries(run)
+    assert not left.exists() and not ours.exists() and no_temporaries(run)
 
 
 def test_a_video_shorter_than_its_kinematics_is_a_warning_with_what_was_dropped(
@@ -456,6 +428,24 @@ def test_a_full_disk_in_ingest_and_train_is_one_line_and_leaves_no_temporary(
     assert train.returncode == 2 and "LEFT" not in train.stdout
     line = error_line(train)
     assert "No space left on device" in line and str(disk / "run") in line
+
+
+@namespaces
+def test_a_full_disk_while_the_cache_is_built_is_one_line_not_a_bus_error(
+    store: Path, tmp_path: Path
+) -> None:
+    """The cache's files are memory-mapped: written through the mapping, a sparse file on a full disk
+    killed the process with SIGBUS (exit 135) where this must be one line."""
+    disk = tmp_path / "disk"
+    disk.mkdir()
+    train = in_namespace(
+        small_disk(disk, "1m"),
+        "train", store, tmp_path / "run", "--size", "32x24", "--epochs", "1", "--cache-dir", disk / "cache",
+        after=leftovers(disk),
+    )  # fmt: skip
+    assert train.returncode == 2 and "LEFT" not in train.stdout, train.stderr
+    line = error_line(train)
+    assert "No space left on device" in line and str(disk / "cache") in line
 
 
 @namespaces

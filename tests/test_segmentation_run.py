@@ -28,12 +28,11 @@ from surgeme.store.format import (
 from surgeme.store.store import Store
 
 
-
 def test_segment_scores_every_feature_set_protocol_and_model(segmented, tiny_store):
     out, results = segmented
     store = open_store(tiny_store)
     trials = store.trials[store.trials["task"] == "Suturing"]
-    assert json.loads((out / "segmentation.json").read_text())["results"] == results["results"]
+    assert json.loads((out / "results.json").read_text())["results"] == results["results"]
     combinations = {(r["features"], r["protocol"], r["model"]) for r in results["results"]}
     assert len(combinations) == len(results["results"]) == 12
     for result in results["results"]:
@@ -123,7 +122,7 @@ def _rewrite(table: Path, to: Path, **changes) -> Path:
 @pytest.mark.parametrize(
     ("changes", "message"),
     [
-        ({"hop": 10}, "windows every 10 frames, not every 5"),
+        ({"hop": 10}, "30 sliding windows every 10 frames; embed it"),  # a hop its windows do not have
         ({"policy": "segment"}, "a table of segment windows"),
         ({"store_identity": "0" * 16}, "embedded from another store"),
     ],
@@ -135,7 +134,7 @@ def test_a_table_that_does_not_match_is_a_one_line_error(
     assert main(["segment", str(tiny_store), str(table), str(tmp_path / "out"), "--quiet"]) == 2
     error = capsys.readouterr().err.strip()
     assert len(error.splitlines()) == 1 and message in error and str(table) in error
-    assert not (tmp_path / "out" / "segmentation.json").exists()
+    assert not (tmp_path / "out" / "results.json").exists()
 
 
 def test_a_trial_without_annotations_is_a_one_line_error(tiny_store, sliding_table):
@@ -156,7 +155,7 @@ def test_the_command_line_runs_one_feature_set_protocol_and_model(
     flags += ["--stages", "1", "--layers", "3", "--channels", "8", "--jobs", "1", "--quiet"]
     assert main(["segment", str(tiny_store), str(sliding_table), str(out), *flags]) == 0
     assert "best frame accuracy" in capsys.readouterr().out
-    results = json.loads((out / "segmentation.json").read_text())
+    results = json.loads((out / "results.json").read_text())
     assert [(r["features"], r["protocol"], r["model"]) for r in results["results"]] == [
         ("kinematics", "loso", "causal")
     ]

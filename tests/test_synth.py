@@ -14,6 +14,7 @@ import pytest
 from surgeme.cli import build_parser, main
 from surgeme.errors import SurgemeError
 from surgeme.ingest.jigsaws import discover, read_kinematics, read_transcription
+from surgeme.locks import LOCK_FILE
 from surgeme.synth import Knobs, SynthReport, layout, render
 from surgeme.synth.grammar import plan_trial
 from surgeme.synth.motion import TECHNIQUE_PATH, TECHNIQUE_TURN, Style, angular_velocity, simulate, technique
@@ -90,7 +91,7 @@ def test_small_set_is_all_usable_and_laid_out_as_the_release(tiny: SynthReport) 
         assert "G1" in (root / task / "readme.txt").read_text()
     readme = (root / "Needle_Passing" / "readme.txt").read_text()
     assert "G9" not in readme and "G10" not in readme  # the release's readme omits them
-    hidden = [p for p in root.rglob(".*") if p.name != ".surgeme_synth"]
+    hidden = [p for p in root.rglob(".*") if p.name not in (".surgeme_synth", LOCK_FILE)]
     assert hidden == []  # no temporary file left behind
 
 

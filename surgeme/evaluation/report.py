@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import base64
 import html
-import json
 import math
 import re
 from dataclasses import dataclass, replace
@@ -19,7 +18,7 @@ from pathlib import Path
 from surgeme.evaluation import paper
 from surgeme.evaluation.metrics import METRICS
 from surgeme.evaluation.settings import PROTOCOL_NAMES
-from surgeme.files import write_atomic
+from surgeme.files import write_atomic, write_results
 from surgeme.vocabulary import TASK_SHORT, TASKS
 
 PROTOCOL_HEADERS = {"random": "Random 75/25", "louo": "LOUO", "loso": "LOSO"}
@@ -435,7 +434,7 @@ def finite_json(value: object) -> object:
 def write_report(results: dict, out: Path | str) -> None:
     """Write results.json, report.md and report.html into ``out``, each atomically."""
     out = Path(out)
-    write_atomic(out / "results.json", json.dumps(finite_json(results), indent=1, allow_nan=False) + "\n")
+    write_results(out, finite_json(results))
     blocks = blocks_of(results)
     write_atomic(out / "report.md", to_markdown(blocks))
     write_atomic(out / "report.html", to_html(blocks, out))

@@ -33,6 +33,7 @@ from surgeme.evaluation.protocols import Split, Unsupported, make_splits
 from surgeme.evaluation.settings import EvaluateSettings
 from surgeme.files import check_writable
 from surgeme.learners.run_folder import loss_curve, read_metrics
+from surgeme.locks import WriterLock
 from surgeme.store import DEFAULT_HOP, KINEMATICS, UNTRAINED, open_store, read_embeddings
 
 REPRESENTATIONS: tuple[str, ...] = ("learned", "random-encoder", "kinematics")
@@ -330,36 +331,39 @@ def evaluate(
     params = {"random_state": settings.seed, "n_estimators": settings.trees, **(classifier or {})}
     notes: list[str] = []
     check_writable(out)
-    segmentation_sections = _segmentation_sections(segmentation, out)
-    subjects, inputs = load_subjects(tables, settings, store, notes)
-    results = _results(subjects, settings, params, notes, progress)
-    drawn = draw_umaps(subjects, settings.umap, out, settings.seed, notes, progress)
-    if run_metrics is not None:
-        loss_curve(run_metrics, out / "figures" / "loss.png", title=f"learner loss ({Path(run).name})")
-        drawn.append({"path": "figures/loss.png", "kind": "loss", "caption": "Learner loss per epoch"})
-    everything = {
-        "surgeme_version": surgeme.__version__,
-        "created": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
-        "settings": {
-            "protocols": list(settings.protocols),
-            "targets": list(settings.targets),
-            "baselines": list(settings.baselines),
-            "kinematics_features": settings.kinematics_features,
-            "n_random_splits": settings.n_splits,
-            "random_test_fraction": 0.25,
-            "seed": settings.seed,
-            "classifier": BoostedTrees(**params).get_params(),
-            "std": "population std over folds, ddof=0",
-        },
-        "inputs": inputs,
-        "results": results,
-        "warnings": notes,
-        "figures": drawn,
-        "run": None if run_metrics is None else {"path": str(run), "epochs": run_metrics.to_dict("records")},
-        "segmentation": segmentation_sections,
-    }
-    report.write_report(everything, out)
-    return everything
+    with WriterLock(out, "report folder"):
+        segmentation_sections = _segmentation_sections(segmentation, out)
+        subjects, inputs = load_subjects(tables, settings, store, notes)
+        results = _results(subjects, settings, params, notes, progress)
+        drawn = draw_umaps(subjects, settings.umap, out, settings.seed, notes, progress)
+        if run_metrics is not None:
+            loss_curve(run_metrics, out / "figures" / "loss.png", title=f"learner loss ({Path(run).name})")
+            drawn.append({"path": "figures/loss.png", "kind": "loss", "caption": "Learner loss per epoch"})
+        everything = {
+            "surgeme_version": surgeme.__version__,
+            "created": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
+            "settings": {
+                "protocols": list(settings.protocols),
+                "targets": list(settings.targets),
+                "baselines": list(settings.baselines),
+                "kinematics_features": settings.kinematics_features,
+                "n_random_splits": settings.n_splits,
+                "random_test_fraction": 0.25,
+                "seed": settings.seed,
+                "classifier": BoostedTrees(**params).get_params(),
+                "std": "population std over folds, ddof=0",
+            },
+            "inputs": inputs,
+            "results": results,
+            "warnings": notes,
+            "figures": drawn,
+            "run": None
+            if run_metrics is None
+            else {"path": str(run), "epochs": run_metrics.to_dict("records")},
+            "segmentation": segmentation_sections,
+        }
+        report.write_report(everything, out)
+        return everything
 
 
 def _segmentation_sections(folders: Sequence[Path | str], out: Path) -> list[dict]:

@@ -9,6 +9,7 @@ import os
 from dataclasses import dataclass, field
 
 from surgeme.errors import SurgemeError
+from surgeme.numbers import require_finite
 
 PROTOCOLS: tuple[str, ...] = ("random", "louo", "loso")
 PROTOCOL_NAMES: dict[str, str] = {
@@ -45,6 +46,7 @@ class EvaluateSettings:
     """Evaluate tables from different stores together (each row then names its store)."""
 
     def check(self) -> None:
+        require_finite(self)
         for values, allowed, what in (
             (self.protocols, PROTOCOLS, "protocol(s)"),
             (self.targets, TARGETS, "target(s)"),

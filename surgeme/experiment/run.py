@@ -3,7 +3,7 @@ them all in one run, and rank the recipes by leave-one-user-out gesture accuracy
 
 OUT holds ``runs/<recipe>/`` (``surgeme train`` run folders), ``embeddings/<recipe>.parquet`` and
 ``<recipe>-untrained.parquet``, ``evaluation/`` (the full evaluate report) and the experiment's own
-``report.md``, ``report.html`` and ``experiment.json``, whose first table ranks the recipes. A second run
+``report.md``, ``report.html`` and ``results.json``, whose first table ranks the recipes. A second run
 resumes: a recipe whose run has all its epochs is not trained again (an unfinished one resumes from its
 checkpoint), a table made from the current weights is not embedded again.
 """
@@ -11,7 +11,6 @@ checkpoint), a table made from the current weights is not embedded again.
 from __future__ import annotations
 
 import dataclasses
-import json
 import logging
 import math
 from pathlib import Path
@@ -20,7 +19,7 @@ from surgeme.errors import SurgemeError
 from surgeme.evaluation import report
 from surgeme.evaluation.run import evaluate
 from surgeme.experiment.plan import Plan, Recipe, read_plan
-from surgeme.files import check_writable, write_atomic
+from surgeme.files import check_writable, write_atomic, write_results
 from surgeme.learners.checkpoint import load_checkpoint
 from surgeme.learners.embed import embed, weights_identity
 from surgeme.learners.run_folder import CHECKPOINT, SETTINGS_FILE, read_metrics
@@ -29,6 +28,9 @@ from surgeme.learners.train import train
 from surgeme.locks import WriterLock
 from surgeme.store import open_store, read_embeddings
 from surgeme.vocabulary import TASK_SHORT
+
+EARLIER_RESULTS_FILE = "experiment.json"
+"""The name of an experiment's ``results.json`` before 0.3.0, written beside it until 0.4.0."""
 
 log = logging.getLogger(__name__)
 
@@ -228,7 +230,7 @@ def _changed(recipe: Recipe) -> dict:
 
 
 def run_plan(plan_path: Path | str, out: Path | str, *, progress: bool = True) -> dict:
-    """Run (or resume) the plan at ``plan_path`` into ``out``; returns what ``experiment.json`` holds."""
+    """Run (or resume) the plan at ``plan_path`` into ``out``; returns what ``results.json`` holds."""
     plan = read_plan(plan_path)
     out = Path(out)
     if out.exists() and not out.is_dir():
@@ -254,5 +256,5 @@ def run_plan(plan_path: Path | str, out: Path | str, *, progress: bool = True) -
         write_atomic(out / "report.md", report.to_markdown(document))
         write_atomic(out / "report.html", report.to_html(document, out))
         everything = {"plan": str(plan.path), "store": str(plan.store), "tasks": tasks, "ranking": rows}
-        write_atomic(out / "experiment.json", json.dumps(report.finite_json(everything), indent=1) + "\n")
+        write_results(out, report.finite_json(everything), EARLIER_RESULTS_FILE)
     return everything

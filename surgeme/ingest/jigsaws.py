@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from surgeme.errors import SurgemeError
+from surgeme.numbers import ascii_digits
 from surgeme.vocabulary import (
     CAMERAS,
     GRS_ELEMENTS,
@@ -27,7 +28,11 @@ from surgeme.vocabulary import (
     parse_trial_name,
 )
 
-_SEGMENT_FILE = re.compile(r"^(?P<trial>.+_[A-Z]\d{3})_\d{6}_\d{6}\.txt$")
+_SEGMENT_FILE = re.compile(r"^(?P<trial>.+_[A-Z][0-9]{3})_[0-9]{6}_[0-9]{6}\.txt$")
+KINEMATICS_BOUND = 1e6
+"""No kinematics value of the release comes near this (positions in metres, rotation matrix entries,
+velocities in m/s and rad/s, gripper angles in radians): a value beyond it is a corrupt file, not motion,
+and would overflow the store's statistics."""
 _GESTURE = re.compile(r"^G([1-9]|1[0-5])$")
 
 
@@ -156,6 +161,14 @@ def read_kinematics(path: Path | str) -> np.ndarray:
     if not np.isfinite(values).all():
         row = int(np.argwhere(~np.isfinite(values))[0, 0])
         raise JigsawsFormatError(path, "non-finite value (nan or inf)", row + 1)
+    if (np.abs(values) > KINEMATICS_BOUND).any():
+        row, column = (int(i) for i in np.argwhere(np.abs(values) > KINEMATICS_BOUND)[0])
+        raise JigsawsFormatError(
+            path,
+            f"value {values[row, column]:g} in column {column + 1} is beyond any physical kinematics "
+            f"(|x| > {KINEMATICS_BOUND:g})",
+            row + 1,
+        )
     return values
 
 
@@ -188,7 +201,7 @@ def read_transcription(path: Path | str, n_frames: int | None = None) -> tuple[S
         if len(parts) != 3:
             raise JigsawsFormatError(path, f"expected 'start end G<k>', found {line.strip()!r}", number)
         start_text, end_text, gesture = parts
-        if not (start_text.isdigit() and end_text.isdigit()):
+        if not (ascii_digits(start_text) and ascii_digits(end_text)):
             raise JigsawsFormatError(path, f"frame numbers must be integers: {line.strip()!r}", number)
         if not _GESTURE.match(gesture):
             raise JigsawsFormatError(path, f"unknown gesture {gesture!r} (expected G1..G15)", number)
@@ -230,7 +243,7 @@ def read_meta(path: Path | str) -> dict[str, MetaRow]:
             raise JigsawsFormatError(path, f"a second row for {name} (a trial has one row)", number)
         if skill not in SKILLS:
             raise JigsawsFormatError(path, f"skill must be one of N, I, E, found {skill!r}", number)
-        if not all(s.isdigit() for s in scores):
+        if not all(ascii_digits(s) for s in scores):
             raise JigsawsFormatError(path, "GRS scores must be integers", number)
         total, *elements = (int(s) for s in scores)
         rows[name] = MetaRow(name, skill, total, tuple(elements))

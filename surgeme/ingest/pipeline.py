@@ -25,7 +25,6 @@ from pathlib import Path
 
 from surgeme.console import progress as show_progress
 from surgeme.errors import SurgemeError
-from surgeme.files import remove_abandoned
 from surgeme.ingest.jigsaws import JigsawsTree, Trial, discover
 from surgeme.ingest.settings import IngestSettings
 from surgeme.ingest.tables import write_tables
@@ -106,7 +105,6 @@ def ingest_tree(
         raise SurgemeError(f"{store}: not a folder")
     report = IngestReport(store)
     with WriterLock(store, "store", wait=wait):
-        remove_abandoned([*store.glob(".*"), *store.glob("*/.*")])
         _record_skips(tree, report)
         jobs = _plan(tree, store, settings, verify, report)
         _find_stale(tree, store, report)

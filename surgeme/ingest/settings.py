@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from surgeme.errors import SurgemeError
+from surgeme.numbers import require_finite
 from surgeme.store.format import STORE_FORMAT
 from surgeme.vocabulary import CAMERAS, TASKS
 
@@ -51,6 +52,7 @@ class IngestSettings:
 
     def check(self) -> None:
         """A bad setting is a user mistake: reported before any work."""
+        require_finite(self)
         if min(self.size) < 16:
             raise SurgemeError(f"--size {self.size[0]}x{self.size[1]}: at least 16 pixels each way")
         if self.video_size is not None and min(self.video_size) < 16:

@@ -17,6 +17,7 @@ import numpy as np
 from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
 from foxglove_schemas_protobuf.CompressedVideo_pb2 import CompressedVideo
 
+from surgeme.capture import open_capture
 from surgeme.errors import SurgemeError
 
 
@@ -34,7 +35,7 @@ class VideoReader:
         self.path = Path(path)
         if not self.path.is_file():
             raise VideoError(f"{self.path}: no such video file")
-        self._capture = cv2.VideoCapture(str(self.path), cv2.CAP_FFMPEG, [cv2.CAP_PROP_N_THREADS, 1])
+        self._capture = open_capture(self.path)
         if not self._capture.isOpened():
             raise VideoError(f"{self.path}: unreadable video (cannot be opened)")
         self.header_frames = int(self._capture.get(cv2.CAP_PROP_FRAME_COUNT))

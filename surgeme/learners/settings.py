@@ -19,6 +19,7 @@ from typing import Any
 
 from surgeme.arguments import parse_size
 from surgeme.errors import SurgemeError
+from surgeme.numbers import require_finite
 from surgeme.store import DEFAULT_HOP, POLICIES
 from surgeme.vocabulary import CAMERA_CHOICES, CAMERAS, MOTION_COLUMNS, N_KINEMATICS
 
@@ -108,6 +109,7 @@ class TrainSettings:
         return [k for k in mine if k not in MAY_CHANGE_ON_RESUME and mine[k] != theirs[k]]
 
     def check(self) -> None:
+        require_finite(self)
         if self.size is not None and min(self.size) < 1:
             raise SurgemeError(f"--size {self.size[0]}x{self.size[1]}: at least 1 pixel each way")
         if self.targets not in TARGETS:

@@ -13,6 +13,7 @@ import dataclasses
 import hashlib
 import json
 import logging
+import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -24,7 +25,7 @@ from torch.nn.parallel import DistributedDataParallel
 
 from surgeme.console import progress as show_progress
 from surgeme.errors import SurgemeError
-from surgeme.files import is_temporary, remove_abandoned, write_atomic
+from surgeme.files import is_temporary, write_atomic
 from surgeme.learners import distributed
 from surgeme.learners.augment import random_views
 from surgeme.learners.checkpoint import load_checkpoint, rng_state, save_checkpoint, set_rng_state
@@ -140,8 +141,6 @@ def train(
     was_deterministic = torch.are_deterministic_algorithms_enabled()
     try:
         with lock:
-            if process.main:
-                remove_abandoned(run.glob(".*"))
             state = _previous_state(run, settings, resume)
             # Adam's second moments of tiny gradients turn subnormal, and subnormal arithmetic made CPU
             # steps ten times slower; flushing them to zero changes nothing that matters here.
@@ -320,16 +319,20 @@ def _train(
             target = standardiser(kinematics)
             with compute.autocast():
                 loss, *_ = scores(trained, settings.objective, flow, target, batch)
+            value = loss.item()
+            if process.world == 1:  # ranks of a DDP run check together, at checkpoints and epoch ends
+                require_finite_loss(value, run, epoch)
             optimiser.zero_grad(set_to_none=True)
             loss.backward()
             optimiser.step()
-            value = loss.item()
             running.add(value, len(target), waited, time.perf_counter() - started)
             step += 1
             steps_taken += 1
             bar.update()
             bar.set_postfix(f"loss {value:.4f}")
             if settings.checkpoint_every and step % settings.checkpoint_every == 0 and step < steps_per_epoch:
+                (loss_sum,) = distributed.all_sum(process, [running.loss_sum])
+                require_finite_loss(loss_sum, run, epoch)
                 save(epoch, step)
             if stop_after_steps is not None and steps_taken >= stop_after_steps:
                 bar.close()
@@ -343,6 +346,7 @@ def _train(
                 evaluate(model, cache, split.val, standardiser, settings, process, compute),
             )
         )
+        require_finite_loss(history[-1]["train_loss"], run, epoch)
         epoch, step, running = epoch + 1, 0, _Running()
         save(epoch, step)
         if process.main:
@@ -355,6 +359,16 @@ def _train(
     if options.rank_digests:
         _write_digest(run, model, process)
     return pd.DataFrame(history)
+
+
+def require_finite_loss(loss: float, run: Path, epoch: int) -> None:
+    """Stop a run whose training loss is no longer a number (a learning rate too high for the data):
+    one line, and the last checkpoint, written before the loss went wrong, is kept."""
+    if not math.isfinite(loss):
+        raise SurgemeError(
+            f"{run}: the training loss became {loss} in epoch {epoch + 1}, so training stopped; its last "
+            "checkpoint is from before (try a lower --lr)"
+        )
 
 
 @dataclass

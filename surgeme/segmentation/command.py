@@ -1,4 +1,4 @@
-"""``surgeme segment STORE EMBEDDINGS.parquet OUT``: the command line of ``surgeme.segmentation.run``."""
+"""``surgeme segment STORE [EMBEDDINGS.parquet] OUT``: the command line of ``surgeme.segmentation.run``."""
 
 from __future__ import annotations
 
@@ -11,11 +11,12 @@ from surgeme.segmentation.settings import FEATURES, MODELS, PROTOCOLS, SegmentSe
 HELP = "label every frame of every trial (MS-TCN on embeddings, kinematics or both; LOUO and LOSO)"
 DESCRIPTION = (
     "Frame-wise gesture segmentation: a small MS-TCN, offline and causal, trained per fold on the "
-    "sliding-window embeddings of EMBEDDINGS.parquet (surgeme embed RUN STORE OUT.parquet --policy sliding "
-    "--hop 5), on the raw kinematics, or on both, scored with frame accuracy, edit score and F1@10/25/50 "
-    "under leave one user out and leave one super trial out. Writes OUT/segmentation.md, .html and "
-    ".json, predictions.parquet, a timeline per trial, an MCAP of predictions per trial (open it in "
-    "Foxglove beside the trial's store file) and models.pt for surgeme recognise."
+    "sliding-window embeddings of EMBEDDINGS.parquet (surgeme embed RUN STORE OUT.parquet --policy sliding), "
+    "on the raw kinematics, or on both, scored with frame accuracy, edit score and F1@10/25/50 under leave "
+    "one user out and leave one super trial out; the kinematics alone need no table (surgeme segment "
+    "STORE OUT --features kinematics). Writes OUT/segmentation.md and .html, results.json, "
+    "predictions.parquet, a timeline per trial, an MCAP of predictions per trial (open it in Foxglove "
+    "beside the trial's store file) and models.pt for surgeme recognise."
 )
 
 
@@ -23,7 +24,11 @@ def configure(parser: argparse.ArgumentParser) -> None:
     defaults = SegmentSettings()
     parser.add_argument("store", type=Path, help="the store the table was embedded from")
     parser.add_argument(
-        "table", type=Path, metavar="EMBEDDINGS.parquet", help="a sliding-window embeddings table"
+        "table",
+        type=Path,
+        nargs="?",
+        metavar="EMBEDDINGS.parquet",
+        help="a sliding-window embeddings table (not needed with --features kinematics)",
     )
     parser.add_argument("out", type=Path, metavar="OUT", help="folder for the report, predictions and models")
     parser.add_argument(
@@ -38,7 +43,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
         default=",".join(defaults.models),
         help=f"of {','.join(MODELS)}: causal sees only the past (what surgeme recognise runs)",
     )
-    parser.add_argument("--hop", type=int, default=defaults.hop, help="the table's frames between windows")
+    parser.add_argument(
+        "--hop", type=int, default=defaults.hop, help="the hop the table must have (default: the table's own)"
+    )
     parser.add_argument("--stages", type=int, default=defaults.stages, help="MS-TCN stages")
     parser.add_argument("--layers", type=int, default=defaults.layers, help="dilated layers per stage")
     parser.add_argument("--channels", type=int, default=defaults.channels, help="channels of every layer")

@@ -1,4 +1,5 @@
-"""Per-trial feature sequences for the temporal models, from an embeddings table and its store.
+"""Per-trial feature sequences for the temporal models, from an embeddings table and its store, or (for
+the kinematics alone) from the store.
 
 Time base: the temporal models step once per sliding window of the table, every ``hop`` frames. A
 window starting at frame s stands for its centre frame ``s + CENTRE`` (s + 24), so step k of a trial is
@@ -55,18 +56,22 @@ class TrialSequence:
         return np.concatenate([self.embeddings, self.kinematics], axis=1)
 
 
-def check_table(path: Path, metadata: dict, store: Store, hop: int) -> None:
-    """The table is of this store's sliding windows at ``hop``; otherwise one line says what differs."""
+def check_table(path: Path, metadata: dict, store: Store, hop: int | None) -> int:
+    """The table is of this store's sliding windows (at ``hop``, when one is asked for); returns the
+    table's hop. Otherwise one line says what differs."""
     policy = metadata.get("policy")
     if policy != "sliding":
         raise SurgemeError(
             f"{path}: a table of {policy or 'unknown'} windows; segment needs sliding windows "
-            f"(surgeme embed RUN STORE OUT.parquet --policy sliding --hop {hop})"
+            "(surgeme embed RUN STORE OUT.parquet --policy sliding)"
         )
-    if metadata.get("hop") != hop:
+    table_hop = metadata.get("hop")
+    if not isinstance(table_hop, int) or table_hop < 1:
+        raise SurgemeError(f"{path}: the table records no hop between its windows; embed it again")
+    if hop is not None and table_hop != hop:
         raise SurgemeError(
-            f"{path}: windows every {metadata.get('hop')} frames, not every {hop} (--hop); embed with "
-            f"--hop {hop} or pass --hop {metadata.get('hop')}"
+            f"{path}: windows every {table_hop} frames, not every {hop} (--hop); embed with --hop {hop} "
+            "or leave --hop out"
         )
     identity = store.identity()
     if metadata.get("store_identity") != identity:
@@ -74,6 +79,7 @@ def check_table(path: Path, metadata: dict, store: Store, hop: int) -> None:
             f"{path}: embedded from another store (identity {str(metadata.get('store_identity'))[:8]}, "
             f"{store.root} is {identity[:8]}); embed {store.root} again"
         )
+    return table_hop
 
 
 def load_sequences(
@@ -98,28 +104,50 @@ def load_sequences(
                 f"{path}: trial {trial} has {len(starts)} windows, not its {len(expected)} sliding windows "
                 f"every {hop} frames; embed it again"
             )
-        segments = store.segments[store.segments["trial"] == trial]
-        truth = frame_labels(np.arange(n_frames), segments)
-        if not (truth != UNLABELLED).any():
+        sequence = _sequence(store, str(trial), starts + CENTRE, embeddings[part.index.to_numpy()])
+        if sequence is None:
             raise SurgemeError(
                 f"{store.root}: trial {trial} has no annotated gesture; segmentation needs annotated "
                 "trials (embed only the annotated ones, e.g. with --tasks)"
             )
-        centres = starts + CENTRE
-        out.setdefault(str(info["task"]), []).append(
-            TrialSequence(
-                task=str(info["task"]),
-                trial=str(trial),
-                fps=float(info["fps"]),
-                centres=centres,
-                embeddings=np.asarray(embeddings[part.index.to_numpy()], dtype=np.float32),
-                kinematics=store.kinematics(trial)[centres].astype(np.float32),
-                truth=truth,
-            )
-        )
+        out.setdefault(sequence.task, []).append(sequence)
     if not out:
         raise SurgemeError(f"{path}: no windows")
     return out
+
+
+def store_sequences(store: Store, hop: int) -> dict[str, list[TrialSequence]]:
+    """Task -> the sequences of its annotated trials, the steps at the centres of the sliding windows
+    every ``hop`` frames, with no embeddings: the kinematics alone need no table."""
+    out: dict[str, list[TrialSequence]] = {}
+    for trial, info in store.trials.sort_index().iterrows():
+        starts = np.arange(0, int(info["n_frames"]) - WINDOW_FRAMES + 1, hop)
+        sequence = (
+            _sequence(store, str(trial), starts + CENTRE, np.empty((len(starts), 0))) if len(starts) else None
+        )
+        if sequence is not None:
+            out.setdefault(sequence.task, []).append(sequence)
+    if not out:
+        raise SurgemeError(f"{store.root}: no annotated trial long enough for a window")
+    return out
+
+
+def _sequence(store: Store, trial: str, centres: np.ndarray, embeddings: np.ndarray) -> TrialSequence | None:
+    """One trial's sequence at ``centres``; None when the trial has no annotated gesture."""
+    info = store.trials.loc[trial]
+    n_frames = int(info["n_frames"])
+    truth = frame_labels(np.arange(n_frames), store.segments[store.segments["trial"] == trial])
+    if not (truth != UNLABELLED).any():
+        return None
+    return TrialSequence(
+        task=str(info["task"]),
+        trial=trial,
+        fps=float(info["fps"]),
+        centres=centres,
+        embeddings=np.asarray(embeddings, dtype=np.float32),
+        kinematics=store.kinematics(trial)[centres].astype(np.float32),
+        truth=truth,
+    )
 
 
 def standardiser(sequences: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:

@@ -94,13 +94,15 @@ def open_source(path: Path | str) -> Source:
     if path.suffix.lower() in VIDEO_SUFFIXES:
         import cv2
 
-        capture = cv2.VideoCapture(str(path), cv2.CAP_FFMPEG)
+        from surgeme.capture import open_capture
+
+        capture = open_capture(path, threads=None)
         fps = float(capture.get(cv2.CAP_PROP_FPS))
         opened = capture.isOpened()
         capture.release()
         if not opened or not fps > 0:
             raise SurgemeError(f"{path}: unreadable video (cannot be opened, or no frame rate)")
-        trial = re.sub(r"_capture\d$", "", path.stem)
+        trial = re.sub(r"_capture[12]$", "", path.stem)
         try:
             task = parse_trial_name(trial)[0]
         except ValueError:
@@ -110,9 +112,9 @@ def open_source(path: Path | str) -> Source:
 
 
 def _video_frames(path: Path) -> Iterator[np.ndarray]:
-    import cv2
+    from surgeme.capture import open_capture
 
-    capture = cv2.VideoCapture(str(path), cv2.CAP_FFMPEG, [cv2.CAP_PROP_N_THREADS, 1])
+    capture = open_capture(path)
     try:
         while True:
             ok, image = capture.read()

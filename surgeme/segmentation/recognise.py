@@ -22,6 +22,7 @@ import numpy as np
 import torch
 
 from surgeme.errors import SurgemeError
+from surgeme.files import remove_abandoned
 from surgeme.segmentation import model as tcn
 from surgeme.segmentation.online import (
     LAG_FRAMES,
@@ -186,6 +187,11 @@ def recognise(
     settings = settings or RecogniseSettings()
     source = open_source(source_path)
     recogniser, info = build(run, source, folder, settings)
+    if (
+        out is not None
+    ):  # what an earlier run killed while writing ``out`` left (this and earlier versions' names)
+        out = Path(out)
+        remove_abandoned([*out.parent.glob(f".{out.name}.tmp*"), *out.parent.glob(f".{out.stem}.tmp*")])
     predictions: list[Prediction] = []
     started = time.perf_counter()
     writer = nullcontext() if out is None else PredictionWriter(out, source.fps, recogniser.classes, info)

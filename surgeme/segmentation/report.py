@@ -20,7 +20,7 @@ from surgeme.evaluation.report import (
     with_contents,
 )
 from surgeme.evaluation.settings import PROTOCOL_NAMES
-from surgeme.files import write_atomic
+from surgeme.files import results_path, write_atomic
 from surgeme.segmentation.metrics import METRICS
 from surgeme.segmentation.references import REFERENCES
 
@@ -30,6 +30,10 @@ FEATURE_NAMES = {
     "kinematics": "kinematics (76 raw columns)",
     "both": "embeddings + kinematics",
 }
+
+EARLIER_RESULTS_FILE = "segmentation.json"
+"""The name of a segment folder's ``results.json`` before 0.3.0, still read, and written beside it until
+0.4.0."""
 
 
 def _cell(value: dict) -> str:
@@ -80,21 +84,37 @@ def references_table() -> Table:
 
 
 def _method(results: dict) -> str:
-    s = results["settings"]
-    table = results["inputs"]["table_metadata"]
-    encoder = "an untrained encoder" if table.get("untrained") else "the frozen encoder"
+    s, inputs = results["settings"], results["inputs"]
     return (
         f"surgeme {results['surgeme_version']}, {results['created']}. Every frame of every trial of "
-        f"{results['inputs']['table']} labelled by a small MS-TCN (Abu Farha and Gall, CVPR 2019): "
+        f"{inputs['table'] or inputs['store']} labelled by a small MS-TCN (Abu Farha and Gall, CVPR 2019): "
         f"{s['stages']} stages of {s['layers']} dilated residual layers with {s['channels']} channels "
         f"(dropout {s['dropout']:g}), trained per fold on the training trials with Adam (learning rate "
         f"{s['lr']:g}, {s['epochs']} epochs, {s['batch_size']} trials a step) on cross-entropy plus "
         f"{s['smoothing']:g} times the truncated MSE smoothing loss (tau {s['tau']:g}), summed over the "
         f"stages. Two variants: offline (each convolution sees both sides of a step) and causal (only the "
-        f"past: the model surgeme recognise runs on a live stream). Embeddings come from {encoder} of "
-        f"{table.get('run', 'the run')} (sliding windows every {s['hop']} frames), which learned from the "
-        "optical flow to regress the kinematics and never saw a gesture label."
+        f"past: the model surgeme recognise runs on a live stream). {_features(s, inputs['table_metadata'])}"
     )
+
+
+def _features(settings: dict, table: dict) -> str:
+    """What the models were fed, in words: only the feature sets this run used."""
+    said = []
+    if {"embeddings", "both"} & set(settings["features"]):
+        if table.get("untrained"):
+            how = "an encoder with random weights (the untrained baseline), which learned nothing"
+        else:
+            how = "the frozen encoder, which learned from the optical flow to regress the kinematics"
+        said.append(
+            f"Embeddings come from {how} of {table.get('run', 'the run')} (sliding windows every "
+            f"{settings['hop']} frames) and never saw a gesture label."
+        )
+    if {"kinematics", "both"} & set(settings["features"]):
+        said.append(
+            "Kinematics are the store's 76 raw columns at the centre frame of a window every "
+            f"{settings['hop']} frames."
+        )
+    return " ".join(said)
 
 
 def _measured(results: dict) -> str:
@@ -114,7 +134,7 @@ def _measured(results: dict) -> str:
         "segment label sequences / the longer one's length) is the mean over its trials. Cells are "
         "percent, mean ± std over the folds. LOUO holds out one surgeon, LOSO one trial number; no fold "
         "has a surgeon (LOUO) or trial number (LOSO) on both sides. Every fold's numbers are in "
-        "segmentation.json, every frame's prediction in predictions.parquet."
+        "results.json, every frame's prediction in predictions.parquet."
     )
 
 
@@ -166,7 +186,7 @@ def section(folder: Path | str, report: Path | str) -> dict:
     """What the evaluation report shows of the ``surgeme segment`` output in ``folder``: its results and
     the first timeline of each task, with paths relative to the report's folder ``report``."""
     folder = Path(folder)
-    path = folder / "segmentation.json"
+    path = results_path(folder, EARLIER_RESULTS_FILE)
     try:
         results = json.loads(path.read_text())
         relative = Path(os.path.relpath(folder.resolve(), Path(report).resolve()))

@@ -1,4 +1,5 @@
-"""``segment``: every frame of every trial of an embeddings table labelled, under LOUO and LOSO.
+"""``segment``: every frame of every trial of an embeddings table (or of a store) labelled, under LOUO and
+LOSO.
 
 Per task, feature set, protocol and fold, a small MS-TCN (offline and causal) is trained on the training
 trials and predicts the held-out ones; the folds are the store's (``fold_louo``/``fold_loso``, or from
@@ -6,7 +7,7 @@ the trial names), checked at the trial level so that no surgeon (LOUO) or trial 
 sides. Features are standardised per column on each fold's training trials. The models are small and
 their steps tiny, so folds train in parallel processes with one torch thread each.
 
-Outputs in OUT: ``segmentation.json`` (every number, the settings and the folds), ``segmentation.md`` and
+Outputs in OUT: ``results.json`` (every number, the settings and the folds), ``segmentation.md`` and
 ``.html`` (the report), ``predictions.parquet`` (every frame of every trial under every model),
 ``timelines/<Task>/<trial>.png``, ``mcap/<Task>/<trial>.predicted.mcap`` (for Foxglove, beside the store
 file) and ``models.pt`` (the embeddings models, for ``surgeme recognise``).
@@ -14,6 +15,7 @@ file) and ``models.pt`` (the embeddings models, for ``surgeme recognise``).
 
 from __future__ import annotations
 
+import dataclasses
 import datetime as dt
 import io
 import json
@@ -32,25 +34,44 @@ from surgeme.errors import SurgemeError
 from surgeme.evaluation.figures import label_order
 from surgeme.evaluation.metrics import mean_std
 from surgeme.evaluation.protocols import Split, Unsupported, group_splits
-from surgeme.files import atomic_path, check_writable, write_atomic
+from surgeme.files import atomic_path, check_writable, write_atomic, write_results
+from surgeme.locks import WriterLock
 from surgeme.segmentation import model as tcn
 from surgeme.segmentation import report
-from surgeme.segmentation.features import TrialSequence, check_table, load_sequences, standardiser, to_frames
+from surgeme.segmentation.features import (
+    TrialSequence,
+    check_table,
+    load_sequences,
+    standardiser,
+    store_sequences,
+    to_frames,
+)
 from surgeme.segmentation.metrics import score_fold, score_trial
 from surgeme.segmentation.recording import write_trial
 from surgeme.segmentation.settings import SegmentSettings
 from surgeme.segmentation.timeline import timeline_figure
-from surgeme.store import open_store, read_embeddings
+from surgeme.store import DEFAULT_HOP, open_store, read_embeddings
 from surgeme.store.flow import flow_settings
 from surgeme.store.store import Store
 from surgeme.vocabulary import UNLABELLED
 
-RESULTS_FILE = "segmentation.json"
 PREDICTIONS_FILE = "predictions.parquet"
 MODELS_FILE = "models.pt"
 MODELS_FORMAT = 1
 EVERY_TRIAL = "all"
 """The protocol name of the models trained on every trial (the ones to run on new recordings)."""
+
+METHOD: dict[str, str] = {
+    "offline_frames": "class probabilities interpolated linearly between window centres",
+    "causal_frames": "class probabilities held from the last window centre at or before the frame",
+    "standardised": "every feature column, on each fold's training trials",
+    "excluded": "frames outside every annotated segment (gesture '')",
+    "accuracy": "pooled over the scored frames of a fold's test trials",
+    "edit": "mean over a fold's test trials",
+    "f1": "from true/false positives and false negatives summed over a fold's test trials",
+    "summary": "mean and population std (ddof 0) over folds",
+}
+"""How the numbers of results.json are made, as it states them."""
 
 log = logging.getLogger(__name__)
 
@@ -183,90 +204,100 @@ def _plan(
 
 def segment(
     store_path: Path | str,
-    table: Path | str,
+    table: Path | str | None,
     out: Path | str,
     settings: SegmentSettings | None = None,
     *,
     progress: bool = True,
 ) -> dict:
     """Segment every trial of ``table`` (a sliding-window embeddings table of ``store_path``) into OUT;
-    returns what ``segmentation.json`` holds. Every check that can fail is made before any training."""
+    returns what ``results.json`` holds. Every check that can fail is made before any training.
+
+    With no table (``--features kinematics`` only) every annotated trial of the store is segmented from
+    its kinematics, at the centres of sliding windows every ``settings.hop`` frames (``DEFAULT_HOP``
+    when None), the same steps a table of that hop would give.
+    """
     settings = settings or SegmentSettings()
     settings.check()
-    out, table = Path(out), Path(table)
+    out = Path(out)
     if out.exists() and not out.is_dir():
         raise SurgemeError(f"{out}: exists and is not a folder")
     started = time.perf_counter()
     store = open_store(store_path)
-    rows, embeddings, metadata = read_embeddings(table)
-    check_table(table, metadata, store, settings.hop)
-    tasks = load_sequences(store, rows, embeddings, table, settings.hop)
+    if table is None:
+        if set(settings.features) != {"kinematics"}:
+            raise SurgemeError(
+                "--features embeddings and both need an embeddings table (surgeme embed RUN STORE "
+                "OUT.parquet --policy sliding); --features kinematics needs only the store"
+            )
+        settings = dataclasses.replace(settings, hop=settings.hop or DEFAULT_HOP)
+        tasks, metadata, checkpoints = store_sequences(store, settings.hop), {}, []
+    else:
+        table = Path(table)
+        rows, embeddings, metadata = read_embeddings(table)
+        settings = dataclasses.replace(settings, hop=check_table(table, metadata, store, settings.hop))
+        tasks = load_sequences(store, rows, embeddings, table, settings.hop)
+        checkpoints = sorted(set(rows["checkpoint"].astype(str)))
     check_writable(out)
-    classes = {
-        task: label_order([g for t in trials for g in set(t.truth.tolist()) if g != UNLABELLED])
-        for task, trials in tasks.items()
-    }
-    notes: list[str] = []
-    jobs, folds = _plan(tasks, store, settings, notes)
-    if not folds:
-        raise SurgemeError(f"{table}: no protocol can be run ({'; '.join(notes)})")
-    for task, trials in tasks.items():
-        log.info(f"{task}: {len(trials)} trials, {len(classes[task])} gestures")
-    log.info(f"training {len(jobs)} models ({settings.jobs} processes)")
-    trained = _train_all(jobs, tasks, classes, settings, progress)
-    fitted = {job.key: (job, result) for job, result in zip(jobs, trained, strict=True)}
-    training_s = time.perf_counter() - started
-
-    results, frames = _score(tasks, classes, folds, fitted, settings)
-    predictions = pd.concat(frames, ignore_index=True)
-    with atomic_path(out / PREDICTIONS_FILE) as temporary:
-        predictions.to_parquet(temporary, index=False)
-    primary = _primary(settings)
-    drawn = _timelines(tasks, predictions, settings, out, progress)
-    _recordings(tasks, classes, fitted, predictions, primary, settings, metadata, store, out)
-    models = _save_models(tasks, classes, fitted, settings, table, metadata, store, out)
-    everything = {
-        "surgeme_version": surgeme.__version__,
-        "created": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
-        "settings": settings.to_json(),
-        "method": {
-            "time_base": f"one step per sliding window (every {settings.hop} frames), at its centre frame",
-            "offline_frames": "class probabilities interpolated linearly between window centres",
-            "causal_frames": "class probabilities held from the last window centre at or before the frame",
-            "standardised": "every feature column, on each fold's training trials",
-            "excluded": "frames outside every annotated segment (gesture '')",
-            "accuracy": "pooled over the scored frames of a fold's test trials",
-            "edit": "mean over a fold's test trials",
-            "f1": "from true/false positives and false negatives summed over a fold's test trials",
-            "summary": "mean and population std (ddof 0) over folds",
-        },
-        "inputs": {
-            "table": str(table),
-            "table_metadata": metadata,
-            "store": str(store.root),
-            "store_identity": store.identity(),
-            "checkpoints": sorted(set(rows["checkpoint"].astype(str))),
-        },
-        "tasks": {
-            task: {
-                "trials": len(trials),
-                "classes": classes[task],
-                "frames": int(sum(t.n_frames for t in trials)),
-                "unlabelled_frames": int(sum((t.truth == UNLABELLED).sum() for t in trials)),
-                "steps": int(sum(len(t.centres) for t in trials)),
-            }
+    with WriterLock(out, "segmentation folder"):
+        classes = {
+            task: label_order([g for t in trials for g in set(t.truth.tolist()) if g != UNLABELLED])
             for task, trials in tasks.items()
-        },
-        "primary": dict(zip(("features", "protocol", "model"), primary, strict=True)),
-        "results": results,
-        "models": models,
-        "figures": drawn,
-        "warnings": notes,
-        "seconds": {"training": round(training_s, 1), "total": round(time.perf_counter() - started, 1)},
-    }
-    write_atomic(out / RESULTS_FILE, json.dumps(everything, indent=1, allow_nan=False) + "\n")
-    report.write(everything, out)
-    return everything
+        }
+        notes: list[str] = []
+        jobs, folds = _plan(tasks, store, settings, notes)
+        if not folds:
+            raise SurgemeError(f"{table or store.root}: no protocol can be run ({'; '.join(notes)})")
+        for task, trials in tasks.items():
+            log.info(f"{task}: {len(trials)} trials, {len(classes[task])} gestures")
+        log.info(f"training {len(jobs)} models ({settings.jobs} processes)")
+        trained = _train_all(jobs, tasks, classes, settings, progress)
+        fitted = {job.key: (job, result) for job, result in zip(jobs, trained, strict=True)}
+        training_s = time.perf_counter() - started
+
+        results, frames = _score(tasks, classes, folds, fitted, settings)
+        predictions = pd.concat(frames, ignore_index=True)
+        with atomic_path(out / PREDICTIONS_FILE) as temporary:
+            predictions.to_parquet(temporary, index=False)
+        primary = _primary(settings)
+        drawn = _timelines(tasks, predictions, settings, out, progress)
+        _recordings(tasks, classes, fitted, predictions, primary, settings, metadata, store, out)
+        models = _save_models(tasks, classes, fitted, settings, table, metadata, store, out)
+        everything = {
+            "surgeme_version": surgeme.__version__,
+            "created": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
+            "settings": settings.to_json(),
+            "method": {
+                "time_base": f"one step per sliding window (every {settings.hop} frames), at its centre"
+            }
+            | METHOD,
+            "inputs": {
+                "table": None if table is None else str(table),
+                "table_metadata": metadata,
+                "store": str(store.root),
+                "store_identity": store.identity(),
+                "checkpoints": checkpoints,
+            },
+            "tasks": {
+                task: {
+                    "trials": len(trials),
+                    "classes": classes[task],
+                    "frames": int(sum(t.n_frames for t in trials)),
+                    "unlabelled_frames": int(sum((t.truth == UNLABELLED).sum() for t in trials)),
+                    "steps": int(sum(len(t.centres) for t in trials)),
+                }
+                for task, trials in tasks.items()
+            },
+            "primary": dict(zip(("features", "protocol", "model"), primary, strict=True)),
+            "results": results,
+            "models": models,
+            "figures": drawn,
+            "warnings": notes,
+            "seconds": {"training": round(training_s, 1), "total": round(time.perf_counter() - started, 1)},
+        }
+        write_results(out, everything, report.EARLIER_RESULTS_FILE)
+        report.write(everything, out)
+        return everything
 
 
 def _score(
@@ -430,7 +461,7 @@ def _save_models(
     classes: dict[str, list[str]],
     fitted: dict[tuple, tuple[Job, dict]],
     settings: SegmentSettings,
-    table: Path,
+    table: Path | None,
     metadata: dict,
     store: Store,
     out: Path,

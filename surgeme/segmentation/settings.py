@@ -18,6 +18,7 @@ import os
 from dataclasses import dataclass, field
 
 from surgeme.errors import SurgemeError
+from surgeme.numbers import require_finite
 
 FEATURES: tuple[str, ...] = ("embeddings", "kinematics", "both")
 """Per-frame inputs: the frozen encoder's sliding-window embeddings, the 76 raw kinematics columns, or
@@ -28,8 +29,6 @@ out."""
 MODELS: tuple[str, ...] = ("offline", "causal")
 """``offline`` convolutions see both sides of a frame; ``causal`` ones only the past (left padding):
 the model ``surgeme recognise`` runs online."""
-SEGMENT_HOP = 5
-"""Frames between the sliding windows of the embeddings table (``surgeme embed --policy sliding --hop``)."""
 
 
 @dataclass(frozen=True)
@@ -37,8 +36,9 @@ class SegmentSettings:
     features: tuple[str, ...] = FEATURES
     protocols: tuple[str, ...] = PROTOCOLS
     models: tuple[str, ...] = MODELS
-    hop: int = SEGMENT_HOP
-    """The hop the embeddings table must have; the temporal models step once per hop (see ``features``)."""
+    hop: int | None = None
+    """The hop the embeddings table must have; None: the table's own (its metadata records it). The
+    temporal models step once per hop (see ``features``)."""
     stages: int = 2
     layers: int = 8
     """Dilations 1, 2, ..., 2**(layers-1): with 8 layers a stage sees 511 steps (85 s at hop 5, 30 fps)."""
@@ -60,6 +60,7 @@ class SegmentSettings:
         return dataclasses.asdict(self)
 
     def check(self) -> None:
+        require_finite(self)
         for values, allowed, what in (
             (self.features, FEATURES, "--features"),
             (self.protocols, PROTOCOLS, "--protocols"),
@@ -71,7 +72,9 @@ class SegmentSettings:
                     f"{what}: unknown {', '.join(unknown) or '(none given)'} (expected some of "
                     f"{', '.join(allowed)})"
                 )
-        for name in ("hop", "stages", "layers", "channels", "epochs", "batch_size", "jobs"):
+        if self.hop is not None and self.hop < 1:
+            raise SurgemeError("--hop must be at least 1")
+        for name in ("stages", "layers", "channels", "epochs", "batch_size", "jobs"):
             if getattr(self, name) < 1:
                 raise SurgemeError(f"--{name.replace('_', '-')} must be at least 1")
         if not 0 <= self.dropout < 1:

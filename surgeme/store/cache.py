@@ -5,7 +5,10 @@ for a store the user cannot write), where the key hashes the store's tables, the
 times and the settings; any change to the store gives a new key, so a stale cache is never read. One
 process builds at a time (the cache folder's ``WriterLock``: a second one waits, then finds the cache
 built), never while ingest is writing the store, in a temporary folder renamed into place when complete:
-a killed build leaves no half cache, and the next build removes the temporary folder of a dead one.
+a killed build leaves no half cache, and the next build removes the temporary folder of a dead one. The
+memory-mapped files get their disk blocks before they are written (``reserve``), so a full disk is an
+error naming the file, never a SIGBUS; a reader maps only a finished cache, which is never written again
+(a changed store gets a new key and folder, and superseded caches are unlinked, not truncated).
 Building a new cache removes the caches it supersedes (same tasks and cameras, older store contents).
 Every read from the store checks chunk CRCs, so the cache never holds silently damaged data.
 
@@ -33,7 +36,7 @@ from tensordict import TensorDict
 
 from surgeme.console import progress as show_progress
 from surgeme.errors import SurgemeError
-from surgeme.files import remove_abandoned, temporary_path
+from surgeme.files import temporary_path
 from surgeme.locks import WriterLock, held_by_other
 from surgeme.store.store import Store
 from surgeme.vocabulary import N_KINEMATICS
@@ -120,7 +123,6 @@ def open_cache(
         ) from None
     try:
         if not (final / _SETTINGS).is_file():  # another process may have built it while we waited
-            remove_abandoned(folder.glob(".*.tmp*"))
             temporary = temporary_path(final)
             try:
                 _build(store, settings, temporary, progress)
@@ -156,6 +158,7 @@ def _build(store: Store, settings: dict, folder: Path, progress: bool) -> None:
         shape["image"] = ((int(kinematics_offsets[-1]), len(cameras), int(height), int(width)), torch.uint8)
     meta = TensorDict({k: torch.empty(s, dtype=d, device="meta") for k, (s, d) in shape.items()}, [])
     data = meta.memmap_like(folder / "data")
+    reserve(folder / "data", folder.parent)
     flow = data["flow"].numpy()
     kinematics = data["kinematics"].numpy()
     image = data["image"].numpy() if "image" in shape else None
@@ -184,6 +187,22 @@ def _build(store: Store, settings: dict, folder: Path, progress: bool) -> None:
         }
     ).to_parquet(folder / "trials.parquet")
     (folder / _SETTINGS).write_text(json.dumps(settings, indent=1))
+
+
+def reserve(folder: Path, where: Path) -> None:
+    """Give the memory-mapped files in ``folder`` their disk blocks before anything is written through the
+    mapping. The files start sparse: on a full disk, writing a page of one kills the process with SIGBUS
+    instead of raising, whereas reserving the blocks fails here with an OSError (ENOSPC) naming ``where``
+    (the cache folder, not its temporary)."""
+    for path in sorted(folder.glob("*.memmap")):
+        fd = os.open(path, os.O_RDWR)
+        try:
+            if hasattr(os, "posix_fallocate"):
+                os.posix_fallocate(fd, 0, os.fstat(fd).st_size)
+        except OSError as error:
+            raise OSError(error.errno, f"{error.strerror} for the decoded cache", str(where)) from None
+        finally:
+            os.close(fd)
 
 
 def _remove_superseded(folder: Path, key: str, settings: dict) -> None:

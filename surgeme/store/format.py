@@ -86,7 +86,10 @@ OFFSETS = np.arange(0, WINDOW_FRAMES - 1, STRIDE)
 CENTRE = OFFSETS[N_FIELDS // 2]
 """Offset of the field whose frame labels a sliding window (24)."""
 POLICIES: tuple[str, ...] = ("segment", "sliding")
-DEFAULT_HOP = 10
+DEFAULT_HOP = 5
+"""Frames between the sliding windows of an embeddings table (``surgeme embed --policy sliding``): the
+rate at which ``segment`` and ``recognise`` step (6 steps a second at 30 fps, several per gesture), which
+read it from the table. The learner's training windows have a hop of their own (``TrainSettings.hop``)."""
 LABEL_COLUMNS: tuple[str, ...] = ("task", "trial", "surgeon", "skill", "gesture", "start_frame")
 """What identifies and labels a window; the embeddings table carries the same columns."""
 FOLD_COLUMNS: tuple[str, ...] = ("fold_louo", "fold_loso")

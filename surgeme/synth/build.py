@@ -29,6 +29,7 @@ import numpy as np
 
 from surgeme.console import progress as show_progress
 from surgeme.errors import SurgemeError
+from surgeme.locks import WriterLock
 from surgeme.synth import layout, render, scene
 from surgeme.synth.grammar import FPS, annotate, plan_trial
 from surgeme.synth.motion import Style, simulate
@@ -224,7 +225,7 @@ def _prepare(out: Path) -> None:
     layout.write_text(out / MARKER, "written by surgeme synth; a re-run may overwrite this folder\n")
 
 
-_OWN_FILE = re.compile(r"^(?P<name>[A-Za-z_]+_[A-Z]\d{3})(_capture[12])?\.(txt|avi)$")
+_OWN_FILE = re.compile(r"^(?P<name>[A-Za-z_]+_[A-Z][0-9]{3})(_capture[12])?\.(txt|avi)$")
 
 
 def _remove_stale(root: Path, tasks: tuple[str, ...], written: dict[str, str]) -> None:
@@ -266,34 +267,35 @@ def generate(out: Path | str, settings: SynthSettings | None = None, *, progress
     quirks, knobs, workers = settings.quirks, settings.knobs, settings.workers
     root = Path(out)
     _prepare(root)
-    jobs = []
-    for task in tasks:
-        slots = [(s, n) for s in surgeons for n in range(1, trials + 1)]
-        on = len(slots) >= QUIRK_MIN_TRIALS if quirks is None else quirks
-        for (surgeon, number), (status, video_size, short) in _quirk_plan(
-            task, slots, seed, size, on
-        ).items():
-            jobs.append(_Job(task, surgeon, number, status, video_size, short, seconds, seed, knobs))
-    records: list[TrialRecord] = []
-    with show_progress(len(jobs), "synth", "trials", enabled=progress) as bar:
-        if workers == 1:
-            for job in jobs:
-                records.append(_write_trial(job, root))
-                bar.update()
-        else:
-            # spawn, not fork: a forked child can inherit a lock held by one of OpenCV's threads and hang.
-            context = multiprocessing.get_context("spawn")
-            with ProcessPoolExecutor(min(workers, len(jobs)), context, initializer=_init_worker) as pool:
-                for record in pool.map(_write_trial, jobs, [root] * len(jobs)):
-                    records.append(record)
+    with WriterLock(root, "synthetic tree"):
+        jobs = []
+        for task in tasks:
+            slots = [(s, n) for s in surgeons for n in range(1, trials + 1)]
+            on = len(slots) >= QUIRK_MIN_TRIALS if quirks is None else quirks
+            for (surgeon, number), (status, video_size, short) in _quirk_plan(
+                task, slots, seed, size, on
+            ).items():
+                jobs.append(_Job(task, surgeon, number, status, video_size, short, seconds, seed, knobs))
+        records: list[TrialRecord] = []
+        with show_progress(len(jobs), "synth", "trials", enabled=progress) as bar:
+            if workers == 1:
+                for job in jobs:
+                    records.append(_write_trial(job, root))
                     bar.update()
-    _remove_stale(root, tasks, {r.name: r.status for r in records})
-    for task in tasks:
-        mine = [r for r in records if r.task == task]
-        annotated = [r for r in mine if r.status in (USABLE, EMPTY)]
-        meta = [(r.name, r.skill, r.grs) for r in sorted(annotated, key=lambda r: r.name)]
-        layout.write_text(root / task / f"meta_file_{task}.txt", layout.format_meta(meta))
-        layout.write_text(root / task / "readme.txt", layout.readme_text(task))
-        usable = {r.name: list(r.transcription) for r in mine if r.status == USABLE}
-        layout.write_experimental_setup(root, task, usable)
-    return SynthReport(root, size, tuple(records))
+            else:
+                # spawn, not fork: a forked child can inherit a lock held by one of OpenCV's threads and hang.
+                context = multiprocessing.get_context("spawn")
+                with ProcessPoolExecutor(min(workers, len(jobs)), context, initializer=_init_worker) as pool:
+                    for record in pool.map(_write_trial, jobs, [root] * len(jobs)):
+                        records.append(record)
+                        bar.update()
+        _remove_stale(root, tasks, {r.name: r.status for r in records})
+        for task in tasks:
+            mine = [r for r in records if r.task == task]
+            annotated = [r for r in mine if r.status in (USABLE, EMPTY)]
+            meta = [(r.name, r.skill, r.grs) for r in sorted(annotated, key=lambda r: r.name)]
+            layout.write_text(root / task / f"meta_file_{task}.txt", layout.format_meta(meta))
+            layout.write_text(root / task / "readme.txt", layout.readme_text(task))
+            usable = {r.name: list(r.transcription) for r in mine if r.status == USABLE}
+            layout.write_experimental_setup(root, task, usable)
+        return SynthReport(root, size, tuple(records))

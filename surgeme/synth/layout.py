@@ -51,7 +51,7 @@ def write_text(path: Path, text: str) -> None:
 def write_video(path: Path, frames: Iterable[np.ndarray], size: tuple[int, int], fps: float) -> int:
     """Encode BGR frames as a DX50 AVI; returns the number of frames written."""
     count = 0
-    with atomic_path(path) as temporary:
+    with atomic_path(path, keep_extension=True) as temporary:
         writer = cv2.VideoWriter(str(temporary), cv2.VideoWriter_fourcc(*FOURCC), fps, size)
         if not writer.isOpened():
             raise SurgemeError(f"{path}: cannot open a {FOURCC} video writer (OpenCV without FFmpeg?)")
