@@ -34,6 +34,9 @@ KINEMATICS_BOUND = 1e6
 velocities in m/s and rad/s, gripper angles in radians): a value beyond it is a corrupt file, not motion,
 and would overflow the store's statistics."""
 _GESTURE = re.compile(r"^G([1-9]|1[0-5])$")
+_MAX_DIGITS = 9
+"""Most digits of a frame number or score: any such number fits the store's int32 columns (and ``int``
+raises ValueError past 4300 digits)."""
 
 
 class JigsawsFormatError(SurgemeError):
@@ -147,6 +150,8 @@ def read_kinematics(path: Path | str) -> np.ndarray:
         lines.pop()
     if not lines:
         raise JigsawsFormatError(path, "empty kinematics file (no rows)")
+    if not text.isascii() or "_" in text:
+        _raise_first_bad_value(path, lines)
     tokens: list[str] = []
     for number, line in enumerate(lines, start=1):
         parts = line.split()
@@ -175,12 +180,19 @@ def read_kinematics(path: Path | str) -> np.ndarray:
 def _raise_first_bad_value(path: Path, lines: list[str]) -> None:
     for number, line in enumerate(lines, start=1):
         for column, token in enumerate(line.split(), start=1):
-            try:
-                float(token)
-            except ValueError:
-                raise JigsawsFormatError(
-                    path, f"non-numeric value {token!r} in column {column}", number
-                ) from None
+            if not _number(token):
+                raise JigsawsFormatError(path, f"non-numeric value {token!r} in column {column}", number)
+
+
+def _number(token: str) -> bool:
+    """Whether ``token`` is a number written in ASCII (``float`` also reads ``١٢`` and ``1_0``)."""
+    if not token.isascii() or "_" in token:
+        return False
+    try:
+        float(token)
+    except ValueError:
+        return False
+    return True
 
 
 def read_transcription(path: Path | str, n_frames: int | None = None) -> tuple[Segment, ...]:
@@ -205,6 +217,8 @@ def read_transcription(path: Path | str, n_frames: int | None = None) -> tuple[S
             raise JigsawsFormatError(path, f"frame numbers must be integers: {line.strip()!r}", number)
         if not _GESTURE.match(gesture):
             raise JigsawsFormatError(path, f"unknown gesture {gesture!r} (expected G1..G15)", number)
+        if max(len(start_text), len(end_text)) > _MAX_DIGITS:
+            raise JigsawsFormatError(path, f"frame number of more than {_MAX_DIGITS} digits", number)
         start, end = int(start_text), int(end_text)
         if start < 1 or end < start:
             raise JigsawsFormatError(path, f"segment {start}-{end} is empty or starts before frame 1", number)
@@ -245,6 +259,8 @@ def read_meta(path: Path | str) -> dict[str, MetaRow]:
             raise JigsawsFormatError(path, f"skill must be one of N, I, E, found {skill!r}", number)
         if not all(ascii_digits(s) for s in scores):
             raise JigsawsFormatError(path, "GRS scores must be integers", number)
+        if max(len(s) for s in scores) > _MAX_DIGITS:
+            raise JigsawsFormatError(path, f"GRS score of more than {_MAX_DIGITS} digits", number)
         total, *elements = (int(s) for s in scores)
         rows[name] = MetaRow(name, skill, total, tuple(elements))
     return rows
@@ -268,7 +284,11 @@ def read_folds(root: Path | str, task: str) -> dict[str, dict[str, str]]:
         assignment: dict[str, str] = {}
         for test_file in sorted((setup / folder).glob("*_Out/itr_*/Test.txt")):
             fold = test_file.parent.parent.name
-            for number, line in enumerate(test_file.read_text().splitlines(), start=1):
+            try:
+                lines = test_file.read_text().splitlines()
+            except (OSError, UnicodeDecodeError) as error:
+                raise JigsawsFormatError(test_file, f"cannot read fold list: {error}") from None
+            for number, line in enumerate(lines, start=1):
                 parts = line.split()
                 if not parts:
                     continue

@@ -25,25 +25,16 @@ from surgeme.store.format import (
     INFO_FILE,
     SEGMENTS_FILE,
     STORE_FORMAT,
-    TOPIC_KINEMATICS,
     flow_topic,
     image_topic,
 )
-from surgeme.store.mcap_reader import iter_images, iter_quantised_flow, read_kinematics
+from surgeme.store.mcap_reader import REINGEST, damaged, iter_images, iter_quantised_flow, read_kinematics
 from surgeme.vocabulary import N_KINEMATICS
-
-REINGEST = "run surgeme ingest again to rewrite it"
 
 
 def store_files(store: Path | str) -> list[Path]:
     """Every complete trial file of the store (never another writer's temporary file)."""
     return sorted(p for p in Path(store).glob("*/*.mcap") if not is_temporary(p))
-
-
-def damaged(path: Path, what: str, error: BaseException) -> SurgemeError:
-    """The one-line error for a store file that cannot be read as it should."""
-    reason = " ".join(str(error).split()) or type(error).__name__
-    return SurgemeError(f"{path}: damaged or unreadable {what} ({reason}); {REINGEST}")
 
 
 class Store:
@@ -111,15 +102,7 @@ class Store:
     def kinematics(self, trial: str) -> np.ndarray:
         """The trial's kinematics, (n_frames, 76) float64, row i = frame i."""
         n_frames = int(self.trials.loc[trial, "n_frames"])
-        path = self.existing(trial)
-        try:
-            rows = read_kinematics(path)
-        except OSError as error:
-            if error.filename is None:
-                raise damaged(path, TOPIC_KINEMATICS, error) from None
-            raise
-        except Exception as error:  # whatever a decoder raises on damaged bytes (McapError, ZstdError, ...)
-            raise damaged(path, TOPIC_KINEMATICS, error) from None
+        rows = read_kinematics(self.existing(trial))  # a damaged file is a SurgemeError naming it
         if rows.shape != (n_frames, N_KINEMATICS):
             raise SurgemeError(f"{self.path(trial)}: {len(rows)} kinematics rows, index says {n_frames}")
         return rows
@@ -155,7 +138,9 @@ class Store:
                 if frame < n_frames:
                     out[frame] = flow_gray(image, size)
                     count += 1
-        except Exception as error:  # whatever a decoder raises on damaged bytes
+        except SurgemeError:
+            raise
+        except Exception as error:  # whatever OpenCV raises on a frame the decoder made of damaged bytes
             raise damaged(path, image_topic(camera), error) from None
         if count != n_frames:
             raise SurgemeError(f"{path}: {image_topic(camera)} has {count} of {n_frames} frames; {REINGEST}")
@@ -178,15 +163,7 @@ class Store:
     def _quantised_flow(
         self, trial: str, camera: str, start: int = 0, stop: int | None = None
     ) -> Iterator[tuple[int, np.ndarray]]:
-        path = self.existing(trial)
-        try:
-            yield from iter_quantised_flow(path, camera, start, stop)
-        except OSError as error:
-            if error.filename is None:
-                raise damaged(path, flow_topic(camera), error) from None
-            raise
-        except Exception as error:  # whatever a decoder raises on damaged bytes (McapError, ZstdError, ...)
-            raise damaged(path, flow_topic(camera), error) from None
+        yield from iter_quantised_flow(self.existing(trial), camera, start, stop)
 
 
 def read_info(root: Path | str) -> dict:
