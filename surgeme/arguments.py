@@ -6,7 +6,7 @@ import argparse
 
 from surgeme.errors import SurgemeError
 from surgeme.numbers import ascii_digits
-from surgeme.vocabulary import CAMERA_CHOICES, TASKS
+from surgeme.vocabulary import TASKS
 
 
 def parse_size(text: str, minimum: int = 1) -> tuple[int, int]:
@@ -52,13 +52,3 @@ def add_tasks(parser: argparse.ArgumentParser, what: str) -> None:
         metavar="TASK",
         help=f"tasks {what}, comma or space separated, of {', '.join(TASKS)} (default: all)",
     )
-
-
-def add_cameras(parser: argparse.ArgumentParser, default: tuple[str, ...], help: str) -> None:
-    """``--cameras left|both``, parsed into the tuple of camera names the settings hold."""
-    names = {cameras: name for name, cameras in CAMERA_CHOICES.items()}
-    parser.add_argument("--cameras", choices=list(CAMERA_CHOICES), default=names[tuple(default)], help=help)
-
-
-def cameras_of(value: str) -> tuple[str, ...]:
-    return CAMERA_CHOICES[value]

@@ -2,17 +2,18 @@
 
 synth -> ingest -> train (one encoder per task) -> embed (every encoder on every task, plus the
 untrained encoder) -> segment (each task's encoder, sliding windows every 5 frames; the embeddings under
-LOUO, so that the demo stays within 15 minutes on 2 cores) -> evaluate -> report. Each stage runs
-through the same subcommand a user would type, so the demo exercises exactly the code a user runs on
-the real release, and the encoders train with ``surgeme train``'s defaults (the learner at the store's
-resolution) on a store of demo size. A second run reuses what is done: ingest and train resume by
-themselves, and the other stages are skipped when a stamp in ``WORKDIR/.demo/`` says their inputs and
-settings have not changed.
+LOUO, so that the demo stays within 15 minutes on 2 cores) -> evaluate -> report. Each stage calls the
+library function its subcommand calls, with the settings its flags would give, and prints the line the
+subcommand prints, so the demo exercises the code a user runs on the real release, and the encoders
+train with ``surgeme train``'s defaults (the learner at the store's resolution) on a store of demo size.
+A second run reuses what is done: ingest and train resume by themselves, and the other stages are
+skipped when a stamp in ``WORKDIR/.demo/`` says their inputs and settings have not changed.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import functools
 import hashlib
 import json
@@ -20,10 +21,20 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-from surgeme.arguments import comma_list
+from surgeme import console
+from surgeme.arguments import comma_list, size_type
 from surgeme.errors import SurgemeError
+from surgeme.evaluation import command as evaluate_command
+from surgeme.evaluation.settings import EvaluateSettings
 from surgeme.files import RESULTS_FILE, write_atomic
-from surgeme.learners.settings import TrainSettings
+from surgeme.ingest.settings import IngestSettings
+from surgeme.learners import embed_command, train_command
+from surgeme.learners.settings import EmbedSettings, TrainSettings
+from surgeme.options import flag_type
+from surgeme.segmentation import command as segment_command
+from surgeme.segmentation.settings import SegmentSettings
+from surgeme.synth import command as synth_command
+from surgeme.synth.settings import SynthSettings
 from surgeme.vocabulary import TASKS
 
 HELP = "the whole pipeline (synth to report, segmentation included) on a small synthetic set"
@@ -52,8 +63,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "workdir", nargs="?", type=Path, default=Path("work/demo"), help="where the demo's files go"
     )
-    parser.add_argument("--tasks", default=DEFAULTS["tasks"], help="comma-separated tasks")
-    parser.add_argument("--surgeons", default=DEFAULTS["surgeons"], help="comma-separated surgeons")
+    parser.add_argument("--tasks", type=comma_list, default=DEFAULTS["tasks"], help="comma-separated tasks")
+    parser.add_argument(
+        "--surgeons", type=comma_list, default=DEFAULTS["surgeons"], help="comma-separated surgeons"
+    )
     parser.add_argument("--trials", type=int, default=DEFAULTS["trials"], help="trials per surgeon")
     parser.add_argument(
         "--seconds",
@@ -61,13 +74,18 @@ def configure(parser: argparse.ArgumentParser) -> None:
         default=DEFAULTS["seconds"],
         help="an expert's Suturing trial length (synth --seconds)",
     )
-    parser.add_argument("--video-size", default=DEFAULTS["video_size"], help="synthetic video WxH")
     parser.add_argument(
-        "--store-size", default=DEFAULTS["store_size"], help="stored flow WxH (ingest --size)"
+        "--video-size", type=size_type, default=DEFAULTS["video_size"], help="synthetic video WxH"
+    )
+    parser.add_argument(
+        "--store-size", type=size_type, default=DEFAULTS["store_size"], help="stored flow WxH (ingest --size)"
     )
     train = TrainSettings()
     parser.add_argument(
-        "--learner-size", default=DEFAULTS["learner_size"], help="encoder input WxH, or store (train --size)"
+        "--learner-size",
+        type=flag_type(TrainSettings, "size"),
+        default=DEFAULTS["learner_size"],
+        help="encoder input WxH, or store (train --size)",
     )
     parser.add_argument("--epochs", type=int, default=train.epochs, help="train --epochs")
     parser.add_argument(
@@ -78,29 +96,46 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--segment-hop", type=int, default=DEFAULTS["segment_hop"], help="frames between segmentation windows"
     )
-    parser.add_argument("--segment-features", default=DEFAULTS["segment_features"], help="segment --features")
     parser.add_argument(
-        "--segment-protocols", default=DEFAULTS["segment_protocols"], help="segment --protocols"
+        "--segment-features", type=comma_list, default=DEFAULTS["segment_features"], help="segment --features"
+    )
+    parser.add_argument(
+        "--segment-protocols",
+        type=comma_list,
+        default=DEFAULTS["segment_protocols"],
+        help="segment --protocols",
     )
     parser.add_argument("--seed", type=int, default=0)
 
 
 class _Stages:
-    """Runs named stages, skipping those whose stamp matches, and keeps each stage's wall time."""
+    """Runs named stages, skipping those whose stamp matches, and keeps each stage's wall time.
 
-    def __init__(self, workdir: Path) -> None:
+    A stage's log lines name its command (``surgeme train: ...``), as when it runs on its own."""
+
+    def __init__(self, workdir: Path, args: argparse.Namespace) -> None:
         self.stamps = workdir / ".demo"
         self.stamps.mkdir(parents=True, exist_ok=True)
         self.times: dict[str, float] = {}
+        self.verbosity = console.VERBOSE if args.verbose else console.QUIET if args.quiet else console.NORMAL
+        self.progress = not args.no_progress
 
-    def run(self, name: str, key: dict | None, action: Callable[[], int]) -> None:
+    def run(self, name: str, key: dict | None, action: Callable[[], int | None]) -> None:
+        """Run ``action`` unless ``key`` (JSON: settings, paths, input fingerprints) is the stamp's."""
         stamp = self.stamps / f"{name}.json"
         started = time.perf_counter()
+        key = None if key is None else json.loads(json.dumps(key, sort_keys=True, default=str))
         if key is not None and stamp.is_file() and json.loads(stamp.read_text()) == key:
             print(f"demo: {name}: up to date, reused")
         else:
             print(f"demo: {name} ...", flush=True)
-            status = action()
+            console.configure(name.split()[0], self.verbosity, self.progress)
+            try:
+                status = action()
+            except SurgemeError as error:
+                raise SurgemeError(f"stage {name}: {error}") from None
+            finally:
+                console.configure("demo", self.verbosity, self.progress)
             if status:
                 raise SurgemeError(f"stage {name} failed (exit status {status}); see the lines above")
             if key is not None:
@@ -122,67 +157,115 @@ def _digest(path: Path, mtime_ns: int, size: int) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from surgeme.cli import main
+    # the library loads here, not for --help
+    from surgeme.evaluation.run import evaluate
+    from surgeme.ingest.pipeline import ingest_tree
+    from surgeme.learners.embed import embed
+    from surgeme.learners.train import train
+    from surgeme.segmentation.run import segment
+    from surgeme.synth import generate
 
     workdir: Path = args.workdir
-    tasks = comma_list(args.tasks)
+    tasks: list[str] = args.tasks
+    progress = not args.quiet
     jigsaws, store = workdir / "jigsaws", workdir / "store"
     runs, tables, report = workdir / "runs", workdir / "embeddings", workdir / "report"
-    stages = _Stages(workdir)
+    stages = _Stages(workdir, args)
 
-    synth_args = [str(jigsaws), "--tasks", ",".join(tasks), "--surgeons", args.surgeons]
-    synth_args += ["--trials", str(args.trials), "--seconds", str(args.seconds), "--size", args.video_size]
-    synth_args += ["--seed", str(args.seed), "--workers", str(args.workers)]
-    stages.run("synth", {"args": synth_args}, lambda: main(["synth", *synth_args]))
+    synth = SynthSettings(
+        tasks=tuple(tasks),
+        surgeons=tuple(args.surgeons),
+        trials=args.trials,
+        seconds=args.seconds,
+        size=args.video_size,
+        seed=args.seed,
+        workers=args.workers,
+    )
 
-    ingest_args = [str(jigsaws), str(store), "--tasks", ",".join(tasks), "--size", args.store_size]
-    ingest_args += ["--workers", str(args.workers)]
-    stages.run("ingest", None, lambda: main(["ingest", *ingest_args]))
+    def write_tree() -> None:
+        print(synth_command.summary(generate(jigsaws, synth, progress=progress)))
+
+    stages.run("synth", {"out": jigsaws, "settings": dataclasses.asdict(synth)}, write_tree)
+
+    ingest = IngestSettings(size=args.store_size, tasks=tuple(tasks), workers=args.workers)
+
+    def ingest_store() -> int:
+        ingested = ingest_tree(jigsaws, store, ingest, progress=progress)
+        print(ingested.summary())
+        return ingested.exit_status
+
+    stages.run("ingest", None, ingest_store)
 
     for task in tasks:
         run_dir = runs / task
-        train_args = [str(store), str(run_dir), "--tasks", task, "--size", args.learner_size]
-        train_args += ["--epochs", str(args.epochs), "--embedding-dim", str(args.embedding_dim)]
-        train_args += ["--seed", str(args.seed)]
-        if (run_dir / "checkpoint.pt").is_file():
-            train_args.append("--resume")
-        stages.run(f"train {task}", None, lambda a=train_args: main(["train", *a]))
+        learner = TrainSettings(
+            tasks=(task,),
+            size=args.learner_size,
+            epochs=args.epochs,
+            embedding_dim=args.embedding_dim,
+            seed=args.seed,
+        )
+
+        def train_encoder(run_dir: Path = run_dir, learner: TrainSettings = learner) -> None:
+            resume = (run_dir / "checkpoint.pt").is_file()
+            metrics = train(store, run_dir, learner, resume=resume, progress=progress)
+            if len(metrics):
+                print(train_command.summary(metrics, run_dir))
+
+        stages.run(f"train {task}", None, train_encoder)
+
+    def embedding(name: str, run_dir: Path, out: Path, settings: EmbedSettings) -> None:
+        """The stage that embeds ``out`` with ``run_dir``'s encoder, unless it is up to date."""
+        inputs = _fingerprint(run_dir / "checkpoint.pt", store / "index.parquet")
+        key = {
+            "run": run_dir,
+            "store": store,
+            "out": out,
+            "settings": dataclasses.asdict(settings),
+            "inputs": inputs,
+        }
+
+        def write_table() -> None:
+            print(embed_command.summary(embed(run_dir, store, out, settings, progress=progress), out))
+
+        stages.run(f"embed {name}", key, write_table)
 
     outputs: list[Path] = []
     for encoder_task in tasks:
-        checkpoint = runs / encoder_task / "checkpoint.pt"
-        embed_jobs = [(task, False) for task in tasks] + [(encoder_task, True)]
-        for task, untrained in embed_jobs:
+        for task, untrained in [(task, False) for task in tasks] + [(encoder_task, True)]:
             name = f"untrained_{task}" if untrained else f"{encoder_task}_on_{task}"
             out = tables / f"{name}.parquet"
-            embed_args = [str(runs / encoder_task), str(store), str(out), "--tasks", task]
-            embed_args += ["--untrained"] if untrained else []
-            key = {"args": embed_args, "inputs": _fingerprint(checkpoint, store / "index.parquet")}
-            stages.run(f"embed {name}", key, lambda a=embed_args: main(["embed", *a]))
+            embedding(name, runs / encoder_task, out, EmbedSettings(tasks=(task,), untrained=untrained))
             outputs.append(out)
 
     segmented: list[Path] = []
+    segmenting = SegmentSettings(
+        features=tuple(args.segment_features), protocols=tuple(args.segment_protocols)
+    )
     for task in tasks:
-        checkpoint = runs / task / "checkpoint.pt"
         sliding = tables / f"sliding_{task}.parquet"
-        embed_args = [str(runs / task), str(store), str(sliding), "--tasks", task]
-        embed_args += ["--policy", "sliding", "--hop", str(args.segment_hop)]
-        key = {"args": embed_args, "inputs": _fingerprint(checkpoint, store / "index.parquet")}
-        stages.run(f"embed sliding_{task}", key, lambda a=embed_args: main(["embed", *a]))
+        windows = EmbedSettings(policy="sliding", hop=args.segment_hop, tasks=(task,))
+        embedding(f"sliding_{task}", runs / task, sliding, windows)
         out = workdir / "segmentation" / task
-        segment_args = [str(store), str(sliding), str(out), "--hop", str(args.segment_hop)]
-        segment_args += ["--features", args.segment_features, "--protocols", args.segment_protocols]
-        key = {"args": segment_args, "inputs": _fingerprint(sliding)}
-        stages.run(f"segment {task}", key, lambda a=segment_args: main(["segment", *a]))
+        key = {"store": store, "table": sliding, "out": out, "settings": dataclasses.asdict(segmenting)}
+
+        def segment_task(sliding: Path = sliding, out: Path = out) -> None:
+            results = segment(store, sliding, out, segmenting, progress=progress)
+            print(segment_command.summary(results, out))
+
+        stages.run(f"segment {task}", key | {"inputs": _fingerprint(sliding)}, segment_task)
         segmented.append(out)
 
-    evaluate_args = [*map(str, outputs), str(report), "--store", str(store), "--run", str(runs / tasks[0])]
-    evaluate_args += ["--trees", str(args.trees), "--segmentation", *map(str, segmented)]
-    key = {
-        "args": evaluate_args,
-        "inputs": _fingerprint(*outputs, *(s / RESULTS_FILE for s in segmented)),
-    }
-    stages.run("evaluate", key, lambda: main(["evaluate", *evaluate_args]))
+    evaluating = EvaluateSettings(trees=args.trees)
+    sources = {"store": store, "run": runs / tasks[0], "segmentation": segmented}
+    key = {"tables": outputs, "out": report, **sources, "settings": dataclasses.asdict(evaluating)}
+    inputs = _fingerprint(*outputs, *(s / RESULTS_FILE for s in segmented))
+
+    def evaluate_all() -> None:
+        results = evaluate(outputs, report, evaluating, **sources, progress=progress)
+        print(evaluate_command.summary(results, report))
+
+    stages.run("evaluate", key | {"inputs": inputs}, evaluate_all)
 
     timings = {name: round(seconds, 1) for name, seconds in stages.times.items()}
     write_atomic(workdir / "timings.json", json.dumps(timings, indent=2) + "\n")

@@ -53,13 +53,17 @@ def test_every_float_setting_refuses_non_finite_values(settings, flag):
         settings.check()
 
 
-def test_non_finite_flags_are_one_line_before_any_work(tiny_store, sliding_table, tmp_path, capsys):
+def test_non_finite_flags_are_one_line_before_any_work(tmp_path, capsys):
+    store, table = tmp_path / "store", tmp_path / "sliding.parquet"  # never read: the flags are refused first
     cases = [
-        ["train", str(tiny_store), str(tmp_path / "run"), "--lr", "inf"],
-        ["segment", str(tiny_store), str(sliding_table), str(tmp_path / "seg"), "--smoothing", "nan"],
+        ["train", str(store), str(tmp_path / "run"), "--lr", "inf"],
+        ["segment", str(store), str(table), str(tmp_path / "seg"), "--smoothing", "nan"],
+        ["synth", str(tmp_path / "tree"), "--seconds", "inf"],
     ]
-    for argv in cases:
-        assert main(argv) == 2
+    for argv in cases:  # a usage error, refused while the flags are parsed
+        with pytest.raises(SystemExit) as stop:
+            main(argv)
+        assert stop.value.code == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and "must be a finite number" in err[0], err
     assert not (tmp_path / "run").exists() and not (tmp_path / "seg").exists()

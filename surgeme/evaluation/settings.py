@@ -25,24 +25,44 @@ KINEMATICS_FEATURES: tuple[str, ...] = ("stats", "raw")
 
 @dataclass(frozen=True)
 class EvaluateSettings:
-    protocols: tuple[str, ...] = PROTOCOLS
-    targets: tuple[str, ...] = TARGETS
-    baselines: tuple[str, ...] = BASELINES
+    protocols: tuple[str, ...] = field(default=PROTOCOLS, metadata={"help": f"of {','.join(PROTOCOLS)}"})
+    targets: tuple[str, ...] = field(default=TARGETS, metadata={"help": f"of {','.join(TARGETS)}"})
+    baselines: tuple[str, ...] = field(
+        default=BASELINES,
+        metadata={
+            "help": f"of {','.join(BASELINES)}, or '' for none: random-encoder evaluates the input tables "
+            "whose checkpoint is 'untrained'; kinematics needs --store"
+        },
+    )
     """``kinematics`` needs the store; ``random-encoder`` evaluates the tables of untrained encoders."""
-    umap: str = "learned"
+    umap: str = field(
+        default="learned",
+        metadata={"help": "which representations get UMAP pictures", "choices": UMAP_MODES},
+    )
     """Which representations get UMAP pictures: the learned in-task ones, all, or none."""
-    seed: int = 0
+    seed: int = field(default=0, metadata={"help": "seed of the splits, XGBoost and UMAP"})
     """Seed of the random splits, XGBoost and UMAP."""
-    trees: int = 100
+    trees: int = field(default=100, metadata={"help": "boosting rounds of each classifier"})
     """Boosting rounds of each XGBoost classifier."""
-    n_splits: int = 5
+    n_splits: int = field(default=5, metadata={"help": "random 75/25 splits", "flag": "--splits"})
     """Random 75/25 splits (the paper's 5)."""
-    kinematics_features: str = "stats"
+    kinematics_features: str = field(
+        default="stats",
+        metadata={
+            "help": "kinematics baseline per window: 380 summary statistics, or the 1,900 raw values",
+            "choices": KINEMATICS_FEATURES,
+        },
+    )
     """The kinematics baseline's features per window: ``stats`` (mean, std, min, max and net change of
     each of the 76 columns over the window's 25 rows: 380 values) or ``raw`` (all 1,900 values)."""
-    jobs: int = field(default_factory=lambda: os.cpu_count() or 1)
+    jobs: int = field(
+        default_factory=lambda: os.cpu_count() or 1, metadata={"help": "processes fitting folds in parallel"}
+    )
     """Processes fitting folds in parallel (each XGBoost fit single-threaded)."""
-    allow_mixed_stores: bool = False
+    allow_mixed_stores: bool = field(
+        default=False,
+        metadata={"help": "evaluate tables of different stores together (every row names its store)"},
+    )
     """Evaluate tables from different stores together (each row then names its store)."""
 
     def check(self) -> None:

@@ -5,8 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from surgeme.arguments import add_cameras, add_tasks, cameras_of, format_size, size_type, task_list
-from surgeme.ingest.settings import DIS_PRESET_NAMES, FLOW_ALGORITHMS, VIDEO_FORMATS, IngestSettings
+from surgeme.ingest.settings import IngestSettings
+from surgeme.options import add_flags, settings_from_args
 
 HELP = "ingest a JIGSAWS tree into the MCAP store (video, optical flow, kinematics, gestures)"
 DESCRIPTION = (
@@ -19,49 +19,17 @@ DESCRIPTION = (
 )
 
 
+FLAGS = (
+    *("tasks", "cameras", "size", "video_size", "video_format", "h264_crf", "jpeg_quality", "flow"),
+    *("dis_preset", "workers"),
+)
+"""The settings' flags in the order ``--help`` lists them."""
+
+
 def configure(parser: argparse.ArgumentParser) -> None:
-    defaults = IngestSettings()
     parser.add_argument("root", type=Path, help="JIGSAWS root (the folder holding Suturing/, ...)")
     parser.add_argument("store", type=Path, help="store folder to write (created if missing)")
-    add_tasks(parser, "to ingest")
-    add_cameras(parser, defaults.cameras, "left camera (capture1), or both")
-    parser.add_argument(
-        "--size",
-        type=size_type,
-        default=format_size(defaults.size),
-        help="flow resolution WxH: what the learner reads (the paper's 320x240)",
-    )
-    parser.add_argument(
-        "--video-size",
-        type=size_type,
-        default=None,
-        help="stored video WxH (default: each video's own size, 640x480 or 320x240)",
-    )
-    parser.add_argument(
-        "--video-format",
-        choices=VIDEO_FORMATS,
-        default=defaults.video_format,
-        help="H.264 (foxglove.CompressedVideo, about 15x smaller) or JPEG (foxglove.CompressedImage)",
-    )
-    parser.add_argument(
-        "--h264-crf", type=int, default=defaults.h264_crf, help="H.264 quality (lower: better)"
-    )
-    parser.add_argument("--jpeg-quality", type=int, default=defaults.jpeg_quality, help="JPEG quality 1-100")
-    parser.add_argument(
-        "--flow",
-        choices=FLOW_ALGORITHMS,
-        default=defaults.flow,
-        help="optical flow: the paper's Farneback, or DIS",
-    )
-    parser.add_argument(
-        "--dis-preset",
-        choices=DIS_PRESET_NAMES,
-        default=defaults.dis_preset,
-        help="DIS preset (with --flow dis)",
-    )
-    parser.add_argument(
-        "--workers", type=int, default=defaults.workers, help="trials ingested in parallel (processes)"
-    )
+    add_flags(parser, IngestSettings, only=FLAGS)
     parser.add_argument(
         "--prune",
         action="store_true",
@@ -75,28 +43,13 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--wait", action="store_true", help="wait for another writer of STORE to finish")
 
 
-def settings_from_args(args: argparse.Namespace) -> IngestSettings:
-    return IngestSettings(
-        size=args.size,
-        video_size=args.video_size,
-        cameras=cameras_of(args.cameras),
-        flow=args.flow,
-        dis_preset=args.dis_preset,
-        video_format=args.video_format,
-        h264_crf=args.h264_crf,
-        jpeg_quality=args.jpeg_quality,
-        tasks=task_list(args.tasks),
-        workers=args.workers,
-    )
-
-
 def run(args: argparse.Namespace) -> int:
     from surgeme.ingest.pipeline import ingest_tree
 
     report = ingest_tree(
         args.root,
         args.store,
-        settings_from_args(args),
+        settings_from_args(IngestSettings, args),
         prune=args.prune,
         verify=args.verify,
         wait=args.wait,

@@ -13,8 +13,9 @@ from typing import Any
 
 from surgeme.errors import SurgemeError
 from surgeme.numbers import require_finite
+from surgeme.options import tasks_flag
 from surgeme.store.format import STORE_FORMAT
-from surgeme.vocabulary import CAMERAS, TASKS
+from surgeme.vocabulary import CAMERA_CHOICES, CAMERAS, TASKS
 
 FLOW_ALGORITHMS: tuple[str, ...] = ("farneback", "dis")
 DIS_PRESET_NAMES: tuple[str, ...] = ("ultrafast", "fast", "medium")
@@ -23,19 +24,38 @@ VIDEO_FORMATS: tuple[str, ...] = ("h264", "jpeg")
 
 @dataclass(frozen=True)
 class IngestSettings:
-    size: tuple[int, int] = (320, 240)
+    size: tuple[int, int] = field(
+        default=(320, 240),
+        metadata={"help": "flow resolution WxH: what the learner reads (the paper's 320x240)"},
+    )
     """Flow resolution (width, height): what the learner reads. The paper's 320x240."""
-    video_size: tuple[int, int] | None = None
+    video_size: tuple[int, int] | None = field(
+        default=None,
+        metadata={"help": "stored video WxH (default: each video's own size, 640x480 or 320x240)"},
+    )
     """Stored video resolution; None keeps each video's own (640x480, or 320x240 for a tenth of them)."""
-    cameras: tuple[str, ...] = ("left",)
-    flow: str = "farneback"
+    cameras: tuple[str, ...] = field(
+        default=("left",), metadata={"help": "left camera (capture1), or both", "choices": CAMERA_CHOICES}
+    )
+    flow: str = field(
+        default="farneback",
+        metadata={"help": "optical flow: the paper's Farneback, or DIS", "choices": FLOW_ALGORITHMS},
+    )
     """The paper's Farneback; ``dis`` is OpenCV's DIS, about 5x faster."""
-    dis_preset: str = "fast"
-    video_format: str = "h264"
+    dis_preset: str = field(
+        default="fast", metadata={"help": "DIS preset (with --flow dis)", "choices": DIS_PRESET_NAMES}
+    )
+    video_format: str = field(
+        default="h264",
+        metadata={
+            "help": "H.264 (foxglove.CompressedVideo, about 15x smaller) or JPEG (foxglove.CompressedImage)",
+            "choices": VIDEO_FORMATS,
+        },
+    )
     """H.264 (``foxglove.CompressedVideo``) or JPEG (``foxglove.CompressedImage``); see docs/store.md."""
-    h264_crf: int = 23
+    h264_crf: int = field(default=23, metadata={"help": "H.264 quality (lower: better)"})
     """x264 constant rate factor: lower is better quality and larger files."""
-    jpeg_quality: int = 90
+    jpeg_quality: int = field(default=90, metadata={"help": "JPEG quality 1-100"})
     keyframe_every: int = 30
     """H.264 keyframe interval in frames (1 s at 30 fps): a viewer seeks to a keyframe and decodes on."""
     preview_step: int = 2
@@ -45,9 +65,12 @@ class IngestSettings:
     preview_percentile: float = 99.0
     """The preview's full brightness is this percentile of the trial's flow speed, so that a person
     sees where the instruments move in every recording, slow or fast."""
-    tasks: tuple[str, ...] | None = None
+    tasks: tuple[str, ...] | None = field(default=None, metadata=tasks_flag("to ingest"))
     """None: every task folder the tree has."""
-    workers: int = field(default_factory=lambda: os.cpu_count() or 1)
+    workers: int = field(
+        default_factory=lambda: os.cpu_count() or 1,
+        metadata={"help": "trials ingested in parallel (processes)"},
+    )
     """Trials ingested in parallel (processes)."""
 
     def check(self) -> None:

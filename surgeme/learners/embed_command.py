@@ -4,26 +4,22 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from surgeme.arguments import add_tasks, task_list
 from surgeme.learners.settings import EmbedSettings
-from surgeme.store import POLICIES
+from surgeme.options import add_flags, settings_from_args
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 HELP = "embed a store's windows with a trained (or --untrained) encoder into a Parquet table"
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
-    defaults = EmbedSettings()
     parser.add_argument("run", type=Path, help="run folder written by `surgeme train`")
     parser.add_argument("store", type=Path, help="store whose windows to embed (any task: transfer)")
     parser.add_argument("out", type=Path, help="embeddings table to write (.parquet)")
-    parser.add_argument("--policy", choices=POLICIES, default=defaults.policy, help="window policy")
-    parser.add_argument("--hop", type=int, default=defaults.hop, help="frames between sliding windows")
-    add_tasks(parser, "to embed")
-    parser.add_argument(
-        "--untrained", action="store_true", help="embed with a freshly initialised encoder (the baseline)"
-    )
-    parser.add_argument("--batch-size", type=int, default=defaults.batch_size, help="windows per batch")
+    add_flags(parser, EmbedSettings)
     parser.add_argument(
         "--cache-dir", type=Path, default=None, help="folder for the decoded cache (default: STORE/.cache)"
     )
@@ -32,13 +28,12 @@ def configure(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from surgeme.learners.embed import embed  # torch loads only when a run starts, not for --help
 
-    settings = EmbedSettings(
-        policy=args.policy,
-        hop=args.hop,
-        tasks=task_list(args.tasks),
-        untrained=args.untrained,
-        batch_size=args.batch_size,
-    )
+    settings = settings_from_args(EmbedSettings, args)
     rows = embed(args.run, args.store, args.out, settings, cache_dir=args.cache_dir, progress=not args.quiet)
-    print(f"embed: {len(rows)} windows -> {args.out}")
+    print(summary(rows, args.out))
     return 0
+
+
+def summary(rows: pd.DataFrame, out: Path) -> str:
+    """The line ``surgeme embed`` (and ``surgeme demo``) prints when the table is written."""
+    return f"embed: {len(rows)} windows -> {out}"

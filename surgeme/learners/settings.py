@@ -13,13 +13,14 @@ from __future__ import annotations
 
 import dataclasses
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from surgeme.arguments import parse_size
+from surgeme.arguments import comma_list, parse_size
 from surgeme.errors import SurgemeError
 from surgeme.numbers import require_finite
+from surgeme.options import tasks_flag
 from surgeme.store import DEFAULT_HOP, POLICIES
 from surgeme.vocabulary import CAMERA_CHOICES, CAMERAS, MOTION_COLUMNS, N_KINEMATICS
 
@@ -48,39 +49,97 @@ def _cameras(value: Any) -> tuple[str, ...]:
     return CAMERA_CHOICES[value] if isinstance(value, str) else tuple(value)
 
 
+def _names(text: str) -> tuple[str, ...]:
+    """Comma-separated names; ``none`` stands for no name at all (``--val-surgeons none``)."""
+    return tuple(name for name in comma_list(text) if name.lower() != "none")
+
+
+_POLICY = {"help": "window policy", "choices": POLICIES}
+_HOP = {"help": "frames between sliding windows"}
+
+
 @dataclass(frozen=True)
 class TrainSettings:
-    tasks: tuple[str, ...] | None = None
+    tasks: tuple[str, ...] | None = field(default=None, metadata=tasks_flag("to train on"))
     """None: every task of the store (resolved to the list when the run starts)."""
-    size: tuple[int, int] | None = None
+    size: tuple[int, int] | None = field(
+        default=None,
+        metadata={
+            "help": "learner input WxH, at most the store's; 'store': the store's flow resolution",
+            "none": "store",
+        },
+    )
     """Learner input (width, height); None: the store's flow resolution. Smaller than the store's resizes
     the flow on the device (and hides the instruments' motion: 80x60 lost 0.10 on real Suturing)."""
-    epochs: int = 6
-    batch_size: int = 32
-    lr: float = 3e-4
+    epochs: int = field(default=6, metadata={"help": "passes over the training windows"})
+    batch_size: int = field(default=32, metadata={"help": "windows per step"})
+    lr: float = field(default=3e-4, metadata={"help": "Adam learning rate"})
     weight_decay: float = 1e-8
-    embedding_dim: int = 256
-    cameras: tuple[str, ...] = ("left",)
-    exclude_surgeons: tuple[str, ...] = ()
-    val_surgeons: tuple[str, ...] | None = None
+    embedding_dim: int = field(default=256, metadata={"help": "embedding size"})
+    cameras: tuple[str, ...] = field(
+        default=("left",),
+        metadata={"help": "flow of the left camera, or of both stacked", "choices": CAMERA_CHOICES},
+    )
+    exclude_surgeons: tuple[str, ...] = field(
+        default=(), metadata={"help": "surgeons left out entirely, e.g. B,C (for LOUO)", "parse": _names}
+    )
+    val_surgeons: tuple[str, ...] | None = field(
+        default=None,
+        metadata={
+            "help": "surgeons held out for validation (default: one or two from the seed; 'none': no "
+            "validation)",
+            "parse": _names,
+        },
+    )
     """None: one or two surgeons chosen from the seed; () for no validation."""
-    seed: int = 0
-    policy: str = "sliding"
+    seed: int = field(default=0, metadata={"help": "initialisation and window order"})
+    policy: str = field(default="sliding", metadata=_POLICY)
     """``sliding``: a window every ``hop`` frames (many more than the paper's one per gesture segment)."""
-    hop: int = 20
-    targets: str = "all"
-    objective: str = "regress"
-    images: bool = False
+    hop: int = field(default=20, metadata=_HOP)
+    targets: str = field(
+        default="all", metadata={"help": "all 76 columns, or 14 motion columns", "choices": tuple(TARGETS)}
+    )
+    objective: str = field(
+        default="regress",
+        metadata={
+            "help": "regress the window's kinematics (the paper's), predict the next window's, or "
+            "contrastive: agree with a kinematics encoder (InfoNCE)",
+            "choices": OBJECTIVES,
+        },
+    )
+    images: bool = field(
+        default=False, metadata={"help": "also give the encoder each field's grayscale video frame"}
+    )
     """Also give the encoder each field's grayscale video frame (25 more channels per camera)."""
-    views: float = 0.0
+    views: float = field(
+        default=0.0,
+        metadata={
+            "help": "train on each window turned, scaled and shifted as another endoscope placement would "
+            "see it; 1: 15 degrees, 10%%, 5%% of the image (standard deviations); 0: as stored"
+        },
+    )
     """Train on each window seen through a view drawn for it (``surgeme.learners.augment``): at 1 turned
     15 degrees, scaled 10% and shifted 5% of the image (standard deviations); 0 for the stored view."""
-    checkpoint_every: int = 0
+    checkpoint_every: int = field(
+        default=0, metadata={"help": "also checkpoint every N steps within an epoch (0: at epoch ends only)"}
+    )
     """Also checkpoint every this many steps within an epoch (0: at epoch ends only)."""
-    deterministic: bool = False
-    precision: str = "auto"
+    deterministic: bool = field(default=False, metadata={"help": "torch.use_deterministic_algorithms"})
+    precision: str = field(
+        default="auto",
+        metadata={
+            "help": "auto: bf16 autocast where the CPU or GPU has native bf16 (AVX-512 BF16, AMX), else fp32",
+            "choices": PRECISIONS,
+        },
+    )
     """``auto``: bf16 autocast where the CPU or GPU has native bf16, fp32 otherwise."""
-    channels_last: str = "auto"
+    channels_last: str = field(
+        default="auto",
+        metadata={
+            "help": "channels-last memory; auto: on with bf16 on a CPU, where it is faster",
+            "choices": SWITCHES,
+        },
+    )
     """``auto``: channels-last memory with bf16 on a CPU (where it wins), contiguous otherwise."""
 
     @property
@@ -139,12 +198,14 @@ class TrainSettings:
 class EmbedSettings:
     """How ``surgeme embed`` cuts the store into windows and runs the frozen encoder."""
 
-    policy: str = "segment"
+    policy: str = field(default="segment", metadata=_POLICY)
     """The paper's: the first 50 frames of every gesture segment; ``sliding`` for every ``hop`` frames."""
-    hop: int = DEFAULT_HOP
-    tasks: tuple[str, ...] | None = None
-    untrained: bool = False
-    batch_size: int = 64
+    hop: int = field(default=DEFAULT_HOP, metadata=_HOP)
+    tasks: tuple[str, ...] | None = field(default=None, metadata=tasks_flag("to embed"))
+    untrained: bool = field(
+        default=False, metadata={"help": "embed with a freshly initialised encoder (the baseline)"}
+    )
+    batch_size: int = field(default=64, metadata={"help": "windows per batch"})
 
     def check(self) -> None:
         if self.policy not in POLICIES:

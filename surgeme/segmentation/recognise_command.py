@@ -6,8 +6,8 @@ import argparse
 import sys
 from pathlib import Path
 
-from surgeme.segmentation.settings import PROTOCOLS, RecogniseSettings
-from surgeme.vocabulary import TASKS
+from surgeme.options import add_flags, settings_from_args
+from surgeme.segmentation.settings import RecogniseSettings
 
 HELP = "recognise gestures online in a recording (a store .mcap or a video), causally, with its latency"
 DESCRIPTION = (
@@ -22,7 +22,6 @@ DESCRIPTION = (
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
-    defaults = RecogniseSettings()
     parser.add_argument(
         "run", type=Path, help="the run folder (surgeme train) whose encoder embedded the table"
     )
@@ -37,25 +36,13 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--out", type=Path, default=None, metavar="FILE.mcap", help="also write the predictions"
     )
-    parser.add_argument("--realtime", action="store_true", help="play at the recording's own frame rate")
-    parser.add_argument(
-        "--hop", type=int, default=defaults.hop, help="frames between windows (default: the models')"
-    )
-    parser.add_argument(
-        "--held-out",
-        choices=PROTOCOLS,
-        default=defaults.held_out,
-        help="use the fold model that never saw this trial (default: the model trained on every trial)",
-    )
-    parser.add_argument(
-        "--task", choices=TASKS, default=defaults.task, help="the recording's task (default: from its name)"
-    )
+    add_flags(parser, RecogniseSettings, only=("realtime", "hop", "held_out", "task"))
 
 
 def run(args: argparse.Namespace) -> int:
     from surgeme.segmentation.recognise import recognise
 
-    settings = RecogniseSettings(hop=args.hop, realtime=args.realtime, held_out=args.held_out, task=args.task)
+    settings = settings_from_args(RecogniseSettings, args)
     done = recognise(
         args.run, args.source, args.model, settings, out=args.out, emit=lambda line: print(line, flush=True)
     )

@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 
 from surgeme.errors import SurgemeError
 from surgeme.numbers import require_finite
+from surgeme.vocabulary import TASKS
 
 FEATURES: tuple[str, ...] = ("embeddings", "kinematics", "both")
 """Per-frame inputs: the frozen encoder's sliding-window embeddings, the 76 raw kinematics columns, or
@@ -33,27 +34,34 @@ the model ``surgeme recognise`` runs online."""
 
 @dataclass(frozen=True)
 class SegmentSettings:
-    features: tuple[str, ...] = FEATURES
-    protocols: tuple[str, ...] = PROTOCOLS
-    models: tuple[str, ...] = MODELS
-    hop: int | None = None
+    features: tuple[str, ...] = field(default=FEATURES, metadata={"help": f"of {','.join(FEATURES)}"})
+    protocols: tuple[str, ...] = field(default=PROTOCOLS, metadata={"help": f"of {','.join(PROTOCOLS)}"})
+    models: tuple[str, ...] = field(
+        default=MODELS,
+        metadata={"help": f"of {','.join(MODELS)}: causal sees only the past (what surgeme recognise runs)"},
+    )
+    hop: int | None = field(
+        default=None, metadata={"help": "the hop the table must have (default: the table's own)"}
+    )
     """The hop the embeddings table must have; None: the table's own (its metadata records it). The
     temporal models step once per hop (see ``features``)."""
-    stages: int = 2
-    layers: int = 8
+    stages: int = field(default=2, metadata={"help": "MS-TCN stages"})
+    layers: int = field(default=8, metadata={"help": "dilated layers per stage"})
     """Dilations 1, 2, ..., 2**(layers-1): with 8 layers a stage sees 511 steps (85 s at hop 5, 30 fps)."""
-    channels: int = 32
-    dropout: float = 0.5
-    epochs: int = 25
-    lr: float = 2e-3
-    batch_size: int = 4
+    channels: int = field(default=32, metadata={"help": "channels of every layer"})
+    dropout: float = field(default=0.5, metadata={"help": "dropout rate of every layer"})
+    epochs: int = field(default=25, metadata={"help": "passes over each fold's training trials"})
+    lr: float = field(default=2e-3, metadata={"help": "Adam learning rate"})
+    batch_size: int = field(default=4, metadata={"help": "trials per step"})
     """Trials per step, padded to the longest and masked."""
-    smoothing: float = 0.15
+    smoothing: float = field(default=0.15, metadata={"help": "weight of the smoothing loss (lambda)"})
     """lambda: weight of the truncated MSE smoothing loss (the paper's 0.15)."""
-    tau: float = 4.0
+    tau: float = field(default=4.0, metadata={"help": "truncation of the smoothing loss"})
     """Truncation of |difference of log-probabilities| (the paper's 4)."""
-    seed: int = 0
-    jobs: int = field(default_factory=lambda: os.cpu_count() or 1)
+    seed: int = field(default=0, metadata={"help": "initialisation and trial order"})
+    jobs: int = field(
+        default_factory=lambda: os.cpu_count() or 1, metadata={"help": "processes training folds in parallel"}
+    )
     """Processes training folds in parallel (one torch thread each)."""
 
     def to_json(self) -> dict:
@@ -87,14 +95,23 @@ class SegmentSettings:
 
 @dataclass(frozen=True)
 class RecogniseSettings:
-    hop: int | None = None
+    hop: int | None = field(default=None, metadata={"help": "frames between windows (default: the models')"})
     """Frames between embedded windows; None: the model's (its temporal model steps at that rate)."""
-    realtime: bool = False
+    realtime: bool = field(default=False, metadata={"help": "play at the recording's own frame rate"})
     """Release frames at the recording's own frame rate instead of as fast as they decode."""
-    held_out: str | None = None
+    held_out: str | None = field(
+        default=None,
+        metadata={
+            "help": "use the fold model that never saw this trial (default: the model trained on every "
+            "trial)",
+            "choices": PROTOCOLS,
+        },
+    )
     """``louo`` or ``loso``: use the fold model that never saw the source's trial; None: the model trained
     on every trial."""
-    task: str | None = None
+    task: str | None = field(
+        default=None, metadata={"help": "the recording's task (default: from its name)", "choices": TASKS}
+    )
     """The source's task; None: from the source's name or metadata, or the model's only task."""
 
     def check(self) -> None:
