@@ -1,4 +1,7 @@
-"""Train/test splits for the three protocols, and the check that no fold leaks.
+"""Train/test splits for the three protocols, the check that no fold leaks, and the summary over folds.
+
+Evaluation (per window) and segmentation (per trial) both split with these and summarise with
+``mean_std``.
 
 - ``random``: the paper's protocol, 5 random 75/25 splits of the windows, stratified by label where every
   class has at least two windows. Windows of one trial (and one surgeon) land on both sides.
@@ -13,6 +16,7 @@ is checked: a surgeon (LOUO) or trial number (LOSO) on both sides raises ``Leaka
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -20,8 +24,7 @@ import pandas as pd
 from sklearn.model_selection import ShuffleSplit, StratifiedShuffleSplit
 
 from surgeme.errors import SurgemeError
-from surgeme.evaluation.settings import PROTOCOLS
-from surgeme.vocabulary import folds_from_names, parse_trial_name
+from surgeme.vocabulary import PROTOCOLS, folds_from_names, parse_trial_name
 
 MIN_RANDOM_WINDOWS = 8
 """Fewer windows than this leave a 25% test set of one or two windows: the protocol is skipped."""
@@ -127,3 +130,15 @@ def group_splits(rows: pd.DataFrame, protocol: str) -> tuple[list[Split], str]:
     for split in splits:
         check_no_leakage(key, split, protocol)
     return splits, origin
+
+
+def mean_std(per_fold: Sequence[dict[str, float]]) -> dict[str, dict[str, float]]:
+    """Mean and population standard deviation (ddof=0) of each metric over the folds."""
+    names = per_fold[0].keys()
+    return {
+        name: {
+            "mean": float(np.mean([fold[name] for fold in per_fold])),
+            "std": float(np.std([fold[name] for fold in per_fold])),
+        }
+        for name in names
+    }

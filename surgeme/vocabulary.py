@@ -76,6 +76,15 @@ CAMERAS: dict[str, str] = {"left": "capture1", "right": "capture2"}
 CAMERA_CHOICES: dict[str, tuple[str, ...]] = {"left": ("left",), "both": ("left", "right")}
 """A ``--cameras`` value -> the cameras it stands for, in channel order."""
 
+PROTOCOLS: tuple[str, ...] = ("random", "louo", "loso")
+"""How trials are split for testing (``surgeme.protocols``): the paper's random 75/25 splits of windows,
+and the release's leave-one-user-out and leave-one-super-trial-out folds."""
+PROTOCOL_NAMES: dict[str, str] = {
+    "random": "random 75/25 splits",
+    "louo": "leave one user out",
+    "loso": "leave one super trial out",
+}
+
 TRIAL_NAME = re.compile(r"^(?P<task>[A-Za-z_]+)_(?P<surgeon>[A-Z])(?P<number>[0-9]{3})$")
 
 

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from surgeme.evaluation.classifier import BoostedTrees
-from surgeme.evaluation.metrics import classification_metrics, confusion, mean_std
+from surgeme.evaluation.metrics import classification_metrics, confusion
+from surgeme.protocols import mean_std
 
 
 def test_metrics_match_hand_computation():

@@ -6,7 +6,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from surgeme.evaluation.protocols import (
+from surgeme.protocols import (
     LeakageError,
     Split,
     Unsupported,

@@ -17,7 +17,7 @@ from surgeme.evaluation.baselines import kinematics_table, window_features, wind
 from surgeme.evaluation.run import evaluate
 from surgeme.evaluation.settings import EvaluateSettings
 from surgeme.store import make_windows, open_store
-from surgeme.store.embeddings import write_embeddings
+from surgeme.store.embeddings import TableInfo, write_embeddings
 from tests.synthetic import ingest, make_tree
 
 SKILL = dict(zip("BCDE", "EINN", strict=True))
@@ -60,8 +60,8 @@ def fabricate(
                             }
                         )
                         features.append(centres[gesture] + rng.normal(size=16))
-    metadata = {"fabricated": True, "store": "fabricated", "store_identity": store_identity}
-    write_embeddings(path, pd.DataFrame(rows), np.array(features), metadata)
+    info = TableInfo(store="fabricated", store_identity=store_identity)
+    write_embeddings(path, pd.DataFrame(rows), np.array(features), info)
     return path
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -14,7 +15,7 @@ from mcap_protobuf.decoder import DecoderFactory
 
 from surgeme.cli import main
 from surgeme.errors import SurgemeError
-from surgeme.evaluation.protocols import LeakageError
+from surgeme.protocols import LeakageError
 from surgeme.segmentation.features import load_sequences
 from surgeme.segmentation.metrics import METRICS
 from surgeme.segmentation.run import trial_folds
@@ -114,8 +115,8 @@ def test_the_models_file_holds_every_fold_and_the_model_of_every_trial(segmented
 
 
 def _rewrite(table: Path, to: Path, **changes) -> Path:
-    rows, embeddings, metadata = read_embeddings(table)
-    write_embeddings(to, rows, embeddings, metadata | changes)
+    rows, embeddings, info = read_embeddings(table)
+    write_embeddings(to, rows, embeddings, dataclasses.replace(info, **changes))
     return to
 
 

@@ -1,4 +1,4 @@
-"""Scores of one fold's predictions, and their mean and standard deviation over folds.
+"""Scores of one fold's predictions (``surgeme.protocols.mean_std`` summarises them over folds).
 
 Weighted precision/recall/F1 weight each class by its support in the true labels (as the paper reports);
 macro F1 averages over every class present in the true or predicted labels. A class never predicted has
@@ -32,15 +32,3 @@ def classification_metrics(y_true: Sequence, y_pred: Sequence) -> dict[str, floa
 def confusion(y_true: Sequence, y_pred: Sequence, labels: Sequence[str]) -> np.ndarray:
     """Counts with true labels as rows and predictions as columns, in the order of ``labels``."""
     return confusion_matrix(np.asarray(y_true), np.asarray(y_pred), labels=list(labels))
-
-
-def mean_std(per_fold: Sequence[dict[str, float]]) -> dict[str, dict[str, float]]:
-    """Mean and population standard deviation (ddof=0) of each metric over the folds."""
-    names = per_fold[0].keys()
-    return {
-        name: {
-            "mean": float(np.mean([fold[name] for fold in per_fold])),
-            "std": float(np.std([fold[name] for fold in per_fold])),
-        }
-        for name in names
-    }

@@ -28,13 +28,14 @@ from surgeme.errors import SurgemeError
 from surgeme.evaluation import figures, report
 from surgeme.evaluation.baselines import kinematics_table
 from surgeme.evaluation.classifier import BoostedTrees
-from surgeme.evaluation.metrics import classification_metrics, confusion, mean_std
-from surgeme.evaluation.protocols import Split, Unsupported, make_splits
+from surgeme.evaluation.metrics import classification_metrics, confusion
 from surgeme.evaluation.settings import EvaluateSettings
 from surgeme.files import check_writable
 from surgeme.learners.run_folder import loss_curve, read_metrics
 from surgeme.locks import WriterLock
-from surgeme.store import DEFAULT_HOP, KINEMATICS, UNTRAINED, open_store, read_embeddings
+from surgeme.pictures import label_order
+from surgeme.protocols import Split, Unsupported, make_splits, mean_std
+from surgeme.store import DEFAULT_HOP, KINEMATICS, UNTRAINED, TableInfo, open_store, read_embeddings
 
 REPRESENTATIONS: tuple[str, ...] = ("learned", "random-encoder", "kinematics")
 
@@ -122,7 +123,7 @@ def plan_subject(subject: Subject, target: str, protocol: str, n_splits: int, se
     """The labelled windows and folds of one combination; ``Unsupported`` when the data cannot support it
     (a single class, a single surgeon for LOUO, ...)."""
     keep, labels = _labels(subject.rows, target)
-    classes = figures.label_order(labels)
+    classes = label_order(labels)
     if len(classes) < 2:
         only = classes[0] if classes else "none"
         raise Unsupported(f"only one {target} class ({only}) among {len(labels)} labelled windows")
@@ -183,9 +184,10 @@ def evaluate_subject(
     return score(plan, target, [fit_fold(plan.features, plan.labels, s, params) for s in plan.splits])
 
 
-def _store_label(metadata: dict) -> str:
-    store = metadata.get("store")
-    return f"{Path(store).name} ({metadata.get('store_identity', '?')[:8]})" if store else "unknown store"
+def _store_label(info: TableInfo) -> str:
+    if info.store is None:
+        return "unknown store"
+    return f"{Path(info.store).name} ({(info.store_identity or '?')[:8]})"
 
 
 def load_subjects(
@@ -198,15 +200,20 @@ def load_subjects(
     (and a ``store`` that is not the tables' own) unless ``settings.allow_mixed_stores``."""
     loaded, inputs, policies = [], [], set()
     for path in tables:
-        rows, embeddings, metadata = read_embeddings(path)
-        policies.add((metadata.get("policy", "segment"), metadata.get("hop")))
+        rows, embeddings, info = read_embeddings(path)
+        policies.add((info.policy, info.hop))
         inputs.append(
-            {"path": str(path), "rows": len(rows), "dim": int(embeddings.shape[1]), "metadata": metadata}
+            {
+                "path": str(path),
+                "rows": len(rows),
+                "dim": int(embeddings.shape[1]),
+                "metadata": info.to_metadata(),
+            }
         )
-        loaded.append((str(path), rows, embeddings, metadata))
-    identities = {m.get("store_identity") for *_, m in loaded}
+        loaded.append((str(path), rows, embeddings, info))
+    identities = {m.store_identity for *_, m in loaded}
     if None in identities:
-        unknown = [p for p, *_, m in loaded if m.get("store_identity") is None]
+        unknown = [p for p, *_, m in loaded if m.store_identity is None]
         warn(notes, f"{unknown[0]}: the table does not name its store (an older surgeme wrote it)")
     identities.discard(None)
     mixed = len(identities) > 1
@@ -217,8 +224,8 @@ def load_subjects(
             "evaluate one store's tables, or pass --allow-mixed-stores to label every row with its store"
         )
     subjects = []
-    for path, rows, embeddings, metadata in loaded:
-        subjects.extend(subjects_of(path, rows, embeddings, _store_label(metadata) if mixed else ""))
+    for path, rows, embeddings, info in loaded:
+        subjects.extend(subjects_of(path, rows, embeddings, _store_label(info) if mixed else ""))
     baselines = settings.baselines
     if "random-encoder" not in baselines:
         subjects = [s for s in subjects if s.representation != "random-encoder"]

@@ -10,13 +10,8 @@ from dataclasses import dataclass, field
 
 from surgeme.errors import SurgemeError
 from surgeme.numbers import require_finite
+from surgeme.vocabulary import PROTOCOLS
 
-PROTOCOLS: tuple[str, ...] = ("random", "louo", "loso")
-PROTOCOL_NAMES: dict[str, str] = {
-    "random": "random 75/25 splits",
-    "louo": "leave one user out",
-    "loso": "leave one super trial out",
-}
 TARGETS: tuple[str, ...] = ("gesture", "skill")
 BASELINES: tuple[str, ...] = ("kinematics", "random-encoder")
 UMAP_MODES: tuple[str, ...] = ("learned", "all", "none")

@@ -15,8 +15,8 @@ import logging
 import math
 from pathlib import Path
 
+from surgeme import document
 from surgeme.errors import SurgemeError
-from surgeme.evaluation import report
 from surgeme.evaluation.run import evaluate
 from surgeme.experiment.plan import Plan, Recipe, read_plan
 from surgeme.files import check_writable, write_atomic, write_results
@@ -56,7 +56,7 @@ def _embed(
     """Embed unless ``out`` already holds a table of these very weights."""
     if out.is_file():
         current = weights_identity(run, read_settings(run / SETTINGS_FILE), untrained)
-        if read_embeddings(out)[2].get("weights") == current:
+        if read_embeddings(out)[2].weights == current:
             return out
     embed(run, store, out, EmbedSettings(tasks=tasks, untrained=untrained), progress=progress)
     return out
@@ -189,10 +189,10 @@ def blocks(plan: Plan, rows: list[dict], tasks: list[str]) -> list:
     settings = [
         [r.name, ", ".join(f"{k}={v}" for k, v in _changed(r).items()) or "defaults"] for r in plan.recipes
     ]
-    return report.with_contents(
+    return document.with_contents(
         [
-            report.Heading("surgeme experiment", 1),
-            report.Paragraph(
+            document.Heading("surgeme experiment", 1),
+            document.Paragraph(
                 f"Plan {plan.path}: {len(plan.recipes)} recipes on store {plan.store}, tasks "
                 f"{', '.join(tasks)}. Each recipe's encoder was trained on these tasks, embedded the segment "
                 "windows of every task, and XGBoost measured what the embeddings know; its untrained twin "
@@ -205,12 +205,12 @@ def blocks(plan: Plan, rows: list[dict], tasks: list[str]) -> list:
                 "held-out-surgeon loss as a share of the trivial predictor's (below 1: it learned "
                 "something that carries over)."
             ),
-            report.Heading("Recipes ranked"),
-            report.Table(header, table),
-            report.Heading("Recipes"),
-            report.Table(["Recipe", "Settings (beside the defaults)"], settings),
-            report.Heading("Everything else"),
-            report.Paragraph(
+            document.Heading("Recipes ranked"),
+            document.Table(header, table),
+            document.Heading("Recipes"),
+            document.Table(["Recipe", "Settings (beside the defaults)"], settings),
+            document.Heading("Everything else"),
+            document.Paragraph(
                 "The full evaluation (every protocol, target and metric) is in evaluation/report.html."
             ),
         ]
@@ -252,9 +252,9 @@ def run_plan(plan_path: Path | str, out: Path | str, *, progress: bool = True) -
                 tables.append(table)
         results = evaluate(tables, out / "evaluation", plan.evaluate, store=plan.store, progress=progress)
         rows = ranking(plan, results["results"], tasks, sources)
-        document = blocks(plan, rows, tasks)
-        write_atomic(out / "report.md", report.to_markdown(document))
-        write_atomic(out / "report.html", report.to_html(document, out))
+        page = blocks(plan, rows, tasks)
+        write_atomic(out / "report.md", document.to_markdown(page))
+        write_atomic(out / "report.html", document.to_html(page, out))
         everything = {"plan": str(plan.path), "store": str(plan.store), "tasks": tasks, "ranking": rows}
-        write_results(out, report.finite_json(everything), EARLIER_RESULTS_FILE)
+        write_results(out, document.finite_json(everything), EARLIER_RESULTS_FILE)
     return everything

@@ -27,12 +27,12 @@ from surgeme.console import progress as show_progress
 from surgeme.errors import SurgemeError
 from surgeme.ingest.jigsaws import JigsawsTree, Trial, discover
 from surgeme.ingest.settings import IngestSettings
-from surgeme.ingest.tables import write_tables
 from surgeme.ingest.trial import ingest_trial, stale_reason, trial_path
 from surgeme.ingest.workers import run_parallel
 from surgeme.locks import WriterLock
 from surgeme.store.format import TrialInfo
 from surgeme.store.store import store_files
+from surgeme.store.tables import write_tables
 from surgeme.vocabulary import folds_from_names
 
 log = logging.getLogger(__name__)

@@ -26,7 +26,15 @@ from surgeme.learners.inputs import model_input
 from surgeme.learners.run_folder import CHECKPOINT
 from surgeme.learners.settings import EmbedSettings, TrainSettings
 from surgeme.learners.train import check_size
-from surgeme.store import UNTRAINED, make_buffer, make_windows, open_cache, open_store, write_embeddings
+from surgeme.store import (
+    UNTRAINED,
+    TableInfo,
+    make_buffer,
+    make_windows,
+    open_cache,
+    open_store,
+    write_embeddings,
+)
 
 
 def embed(
@@ -85,24 +93,24 @@ def embed(
     rows = windows.copy()
     rows["encoder_tasks"] = ",".join(trained.tasks or ())
     rows["checkpoint"] = UNTRAINED if state is None else f"{run.name}@epoch{state['epoch']}"
-    metadata = {
-        "run": str(run.resolve()),
-        "weights": weights_identity(run, trained, state is None),
-        "store": str(store.root.resolve()),
-        "store_identity": store.identity(),
-        "size": list(trained.size),
-        "cameras": list(trained.cameras),
-        "embedding_dim": trained.embedding_dim,
-        "policy": embedding.policy,
-        "hop": embedding.hop if embedding.policy == "sliding" else None,
-        "encoder_tasks": list(trained.tasks or ()),
-        "targets": trained.targets,
-        "seed": trained.seed,
-        "epoch": None if state is None else state["epoch"],
-        "untrained": embedding.untrained,
-        "compute": compute.describe(),
-    }
-    write_embeddings(out, rows, np.asarray(embeddings), metadata)
+    info = TableInfo(
+        store=str(store.root.resolve()),
+        store_identity=store.identity(),
+        run=str(run.resolve()),
+        weights=weights_identity(run, trained, state is None),
+        size=trained.size,
+        cameras=trained.cameras,
+        embedding_dim=trained.embedding_dim,
+        policy=embedding.policy,
+        hop=embedding.hop if embedding.policy == "sliding" else None,
+        encoder_tasks=tuple(trained.tasks or ()),
+        targets=trained.targets,
+        seed=trained.seed,
+        epoch=None if state is None else state["epoch"],
+        untrained=embedding.untrained,
+        compute=compute.describe(),
+    )
+    write_embeddings(out, rows, np.asarray(embeddings), info)
     return rows
 
 

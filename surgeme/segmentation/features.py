@@ -22,7 +22,7 @@ import numpy as np
 import pandas as pd
 
 from surgeme.errors import SurgemeError
-from surgeme.store import WINDOW_FRAMES, Store, frame_labels
+from surgeme.store import WINDOW_FRAMES, Store, TableInfo, frame_labels
 from surgeme.store.format import CENTRE
 from surgeme.vocabulary import UNLABELLED
 
@@ -56,16 +56,15 @@ class TrialSequence:
         return np.concatenate([self.embeddings, self.kinematics], axis=1)
 
 
-def check_table(path: Path, metadata: dict, store: Store, hop: int | None) -> int:
+def check_table(path: Path, info: TableInfo, store: Store, hop: int | None) -> int:
     """The table is of this store's sliding windows (at ``hop``, when one is asked for); returns the
     table's hop. Otherwise one line says what differs."""
-    policy = metadata.get("policy")
-    if policy != "sliding":
+    if info.policy != "sliding":
         raise SurgemeError(
-            f"{path}: a table of {policy or 'unknown'} windows; segment needs sliding windows "
+            f"{path}: a table of {info.policy} windows; segment needs sliding windows "
             "(surgeme embed RUN STORE OUT.parquet --policy sliding)"
         )
-    table_hop = metadata.get("hop")
+    table_hop = info.hop
     if not isinstance(table_hop, int) or table_hop < 1:
         raise SurgemeError(f"{path}: the table records no hop between its windows; embed it again")
     if hop is not None and table_hop != hop:
@@ -74,9 +73,9 @@ def check_table(path: Path, metadata: dict, store: Store, hop: int | None) -> in
             "or leave --hop out"
         )
     identity = store.identity()
-    if metadata.get("store_identity") != identity:
+    if info.store_identity != identity:
         raise SurgemeError(
-            f"{path}: embedded from another store (identity {str(metadata.get('store_identity'))[:8]}, "
+            f"{path}: embedded from another store (identity {str(info.store_identity)[:8]}, "
             f"{store.root} is {identity[:8]}); embed {store.root} again"
         )
     return table_hop

@@ -1,5 +1,5 @@
-"""The segmentation report: OUT/segmentation.md and OUT/segmentation.html, the same blocks rendered by the
-evaluation report's renderer (``surgeme.evaluation.report``), so the two reports read alike."""
+"""The segmentation report: OUT/segmentation.md and OUT/segmentation.html (``surgeme.document`` renders
+them, as it renders the evaluation report), and the section the evaluation report shows of it."""
 
 from __future__ import annotations
 
@@ -7,8 +7,7 @@ import json
 import os
 from pathlib import Path
 
-from surgeme.errors import SurgemeError
-from surgeme.evaluation.report import (
+from surgeme.document import (
     Block,
     Figure,
     Heading,
@@ -19,10 +18,11 @@ from surgeme.evaluation.report import (
     to_markdown,
     with_contents,
 )
-from surgeme.evaluation.settings import PROTOCOL_NAMES
+from surgeme.errors import SurgemeError
 from surgeme.files import results_path, write_atomic
 from surgeme.segmentation.metrics import METRICS
 from surgeme.segmentation.references import REFERENCES
+from surgeme.vocabulary import PROTOCOL_NAMES
 
 HEADERS = {"accuracy": "Acc.", "edit": "Edit", "f1@10": "F1@10", "f1@25": "F1@25", "f1@50": "F1@50"}
 FEATURE_NAMES = {

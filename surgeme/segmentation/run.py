@@ -31,11 +31,10 @@ import torch
 import surgeme
 from surgeme.console import progress as show_progress
 from surgeme.errors import SurgemeError
-from surgeme.evaluation.figures import label_order
-from surgeme.evaluation.metrics import mean_std
-from surgeme.evaluation.protocols import Split, Unsupported, group_splits
 from surgeme.files import atomic_path, check_writable, write_atomic, write_results
 from surgeme.locks import WriterLock
+from surgeme.pictures import label_order
+from surgeme.protocols import Split, Unsupported, group_splits, mean_std
 from surgeme.segmentation import model as tcn
 from surgeme.segmentation import report
 from surgeme.segmentation.features import (
@@ -50,7 +49,7 @@ from surgeme.segmentation.metrics import score_fold, score_trial
 from surgeme.segmentation.recording import write_trial
 from surgeme.segmentation.settings import SegmentSettings
 from surgeme.segmentation.timeline import timeline_figure
-from surgeme.store import DEFAULT_HOP, open_store, read_embeddings
+from surgeme.store import DEFAULT_HOP, TableInfo, open_store, read_embeddings
 from surgeme.store.flow import flow_settings
 from surgeme.store.store import Store
 from surgeme.vocabulary import UNLABELLED
@@ -231,11 +230,11 @@ def segment(
                 "OUT.parquet --policy sliding); --features kinematics needs only the store"
             )
         settings = dataclasses.replace(settings, hop=settings.hop or DEFAULT_HOP)
-        tasks, metadata, checkpoints = store_sequences(store, settings.hop), {}, []
+        tasks, info, checkpoints = store_sequences(store, settings.hop), None, []
     else:
         table = Path(table)
-        rows, embeddings, metadata = read_embeddings(table)
-        settings = dataclasses.replace(settings, hop=check_table(table, metadata, store, settings.hop))
+        rows, embeddings, info = read_embeddings(table)
+        settings = dataclasses.replace(settings, hop=check_table(table, info, store, settings.hop))
         tasks = load_sequences(store, rows, embeddings, table, settings.hop)
         checkpoints = sorted(set(rows["checkpoint"].astype(str)))
     check_writable(out)
@@ -261,8 +260,8 @@ def segment(
             predictions.to_parquet(temporary, index=False)
         primary = _primary(settings)
         drawn = _timelines(tasks, predictions, settings, out, progress)
-        _recordings(tasks, classes, fitted, predictions, primary, settings, metadata, store, out)
-        models = _save_models(tasks, classes, fitted, settings, table, metadata, store, out)
+        _recordings(tasks, classes, fitted, predictions, primary, settings, info, store, out)
+        models = _save_models(tasks, classes, fitted, settings, table, info, store, out)
         everything = {
             "surgeme_version": surgeme.__version__,
             "created": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
@@ -273,7 +272,7 @@ def segment(
             | METHOD,
             "inputs": {
                 "table": None if table is None else str(table),
-                "table_metadata": metadata,
+                "table_metadata": {} if info is None else info.to_metadata(),
                 "store": str(store.root),
                 "store_identity": store.identity(),
                 "checkpoints": checkpoints,
@@ -412,7 +411,7 @@ def _recordings(
     predictions: pd.DataFrame,
     primary: tuple[str, str, str],
     settings: SegmentSettings,
-    metadata: dict,
+    table_info: TableInfo | None,
     store: Store,
     out: Path,
 ) -> None:
@@ -445,8 +444,8 @@ def _recordings(
                 "store": str(store.root),
                 "store_identity": store.identity(),
                 "store_file": str(store.trials.loc[trial.trial, "file"]),
-                "checkpoint": str(metadata.get("run", "")),
-                "weights": str(metadata.get("weights", "")),
+                "checkpoint": str(table_info.run or "") if table_info else "",
+                "weights": str(table_info.weights or "") if table_info else "",
                 "primary": f"{features}/{protocol}/{model}",
                 "fold": str(main[2]),
                 "hop": str(settings.hop),
@@ -462,7 +461,7 @@ def _save_models(
     fitted: dict[tuple, tuple[Job, dict]],
     settings: SegmentSettings,
     table: Path | None,
-    metadata: dict,
+    info: TableInfo | None,
     store: Store,
     out: Path,
 ) -> dict | None:
@@ -484,9 +483,7 @@ def _save_models(
         "hop": settings.hop,
         "settings": settings.to_json(),
         "table": str(table),
-        "encoder": {
-            k: metadata.get(k) for k in ("run", "weights", "size", "cameras", "embedding_dim", "untrained")
-        },
+        "encoder": info.to_metadata(),
         "store": {"root": str(store.root), "identity": store.identity()},
         "flow": flow,
         "tasks": {},

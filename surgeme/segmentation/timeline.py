@@ -1,5 +1,5 @@
 """A trial's timeline: the annotated gestures above each model's prediction, in the report's fixed colours
-(``surgeme.evaluation.figures.LABEL_COLOURS``: a gesture has the colour it has in every UMAP picture)."""
+(``surgeme.pictures.LABEL_COLOURS``: a gesture has the colour it has in every UMAP picture)."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.patches import Patch
 
-from surgeme.evaluation.figures import label_colour, label_order, save_png
+from surgeme.pictures import label_colour, label_order, save_png
 from surgeme.segmentation.metrics import segments
 
 

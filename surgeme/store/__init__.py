@@ -20,6 +20,7 @@ _EXPORTS = {
     "open_cache": "surgeme.store.cache",
     "EMBEDDING_COLUMNS": "surgeme.store.embeddings",
     "KINEMATICS": "surgeme.store.embeddings",
+    "TableInfo": "surgeme.store.embeddings",
     "UNTRAINED": "surgeme.store.embeddings",
     "read_embeddings": "surgeme.store.embeddings",
     "write_embeddings": "surgeme.store.embeddings",
