@@ -18,7 +18,7 @@ lint: $(STAMP)
 	.venv/bin/ruff format --check surgeme tests bench
 
 test: lint
-	$(PY) -m pytest -n auto --dist loadfile
+	$(PY) -m pytest -n auto --dist loadfile --no-loadscope-reorder
 
 demo: $(STAMP)
 	.venv/bin/surgeme demo $(WORKDIR)

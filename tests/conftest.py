@@ -9,7 +9,9 @@ it first (``copy_store``).
 Cores: ``make test`` runs the suite on every core, a file per worker at a time (``-n auto --dist
 loadfile``). Each worker gets its share of the cores for torch's and OpenMP's threads (set before torch
 is imported, so the processes the tests start inherit it), because workers that each use every core slow
-each other down. The longest files start first, so that none runs alone at the end.
+each other down. The longest files start first, so that none runs alone at the end: pytest-xdist hands
+out files in collection order only with ``--no-loadscope-reorder`` (otherwise the files with the most
+tests go first, and a one-test file such as the demo's ran last, alone, for 50 s).
 """
 
 from __future__ import annotations
@@ -30,15 +32,26 @@ _WORKERS = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
 if _WORKERS > 1:
     os.environ.setdefault("OMP_NUM_THREADS", str(max(1, (os.cpu_count() or 1) // _WORKERS)))
 
-LONGEST_FIRST = ("test_faults.py", "test_learn.py", "test_robustness.py", "test_objectives.py", "test_demo.py")
-"""The slowest files on 2 cores (``pytest --durations``), slowest first."""
+LONGEST_FIRST = (
+    "test_faults.py",
+    "test_learn.py",
+    "test_robustness.py",
+    "test_demo.py",
+    "test_objectives.py",
+    "test_ingest.py",
+    "test_synth.py",
+    "test_report_page.py",
+    "test_evaluation_run.py",
+)
+"""The slowest files on 2 cores, slowest first (200, 130, 73, 50, 40, 34, 28, 26 and 24 s of a 6-minute
+run on an AMD EPYC)."""
 
 ROOT = Path(__file__).parent.parent
 
 TASKS = ("Suturing", "Knot_Tying")
 SURGEONS = ("B", "C", "D")
 
-TINY_MODEL = {"stages": 2, "layers": 4, "channels": 8, "epochs": 3, "batch_size": 2, "jobs": 1}
+TINY_MODEL = {"stages": 2, "layers": 4, "channels": 8, "epochs": 2, "batch_size": 2, "jobs": 1}
 """A temporal model small enough that segmenting the tiny store takes seconds."""
 
 

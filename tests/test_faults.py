@@ -392,6 +392,37 @@ def in_namespace(setup: str, *argv: str | Path, after: str = "true") -> subproce
     )
 
 
+_EACH = """
+import json, sys
+from surgeme.cli import main
+for argv in json.loads(sys.argv[1]):
+    try:
+        status = main(argv)
+    except SystemExit as stop:
+        status = stop.code
+    print(json.dumps({"status": status}), flush=True)
+    print("\\f", file=sys.stderr, flush=True)
+"""
+
+
+def each_in_namespace(setup: str, cases: list[tuple]) -> list[subprocess.CompletedProcess]:
+    """Every ``surgeme argv`` of ``cases`` after ``setup`` in one private mount namespace, in one process
+    (which imports torch once, not once a command); one result per command, its stdout the status."""
+    argvs = json.dumps([[str(a) for a in argv] for argv in cases])
+    command = " ".join(f"'{a}'" for a in [sys.executable, "-c", _EACH, argvs])
+    script = f"{setup} && {command}"
+    done = subprocess.run(
+        ["unshare", "-rm", "sh", "-c", script], capture_output=True, text=True, cwd=ROOT, timeout=600
+    )
+    assert done.returncode == 0, done.stderr
+    statuses = [json.loads(line)["status"] for line in done.stdout.splitlines()]
+    errors = done.stderr.split("\f\n")[: len(cases)]
+    return [
+        subprocess.CompletedProcess(argv, s, "", e)
+        for argv, s, e in zip(cases, statuses, errors, strict=True)
+    ]
+
+
 def read_only(folder: Path) -> str:
     return f"mount --bind '{folder}' '{folder}' && mount -o remount,ro,bind '{folder}'"
 
@@ -450,21 +481,23 @@ def test_a_full_disk_while_the_cache_is_built_is_one_line_not_a_bus_error(
 
 @namespaces
 def test_read_only_folders_are_one_line_errors_and_train_can_cache_elsewhere(
-    tree: Path, store: Path, tables: tuple[Path, Path], tmp_path: Path
+    tree: Path,
+    store: Path,
+    tables: tuple[Path, Path],
+    tiny_store: Path,
+    segment_run: Path,
+    sliding_table: Path,
+    segmented: tuple[Path, dict],
+    tmp_path: Path,
 ) -> None:
     locked = tmp_path / "locked"
     locked.mkdir()
     mine = copy_store(store, tmp_path / "store")
     run = tables[0].parent / "run-table"
-    sliding, segmented = tmp_path / "sliding.parquet", tmp_path / "segmented"
-    other = copy_store(store, tmp_path / "store-segmented")  # its cache must not serve `mine` below
-    embed = ["embed", run, other, sliding, "--policy", "sliding", "--hop", "5", "--quiet"]
-    assert main(list(map(str, embed))) == 0
-    segment = ["segment", other, sliding, segmented, "--epochs", "1", "--protocols", "louo", "--quiet"]
-    assert main([*map(str, segment), "--features", "embeddings"]) == 0
-    trial = next((other / "Suturing").glob("*.mcap"))
+    segmented_folder = segmented[0]
+    trial = next((tiny_store / "Suturing").glob("*.mcap"))
     plan = tmp_path / "plan.toml"
-    plan.write_text(f'store = "{other}"\n[[recipe]]\nname = "tiny"\nsize = "32x24"\nepochs = 1\n')
+    plan.write_text(f'store = "{tiny_store}"\n[[recipe]]\nname = "tiny"\nsize = "32x24"\nepochs = 1\n')
     cases = [
         (
             "synth",
@@ -482,13 +515,12 @@ def test_read_only_folders_are_one_line_errors_and_train_can_cache_elsewhere(
         ("train", mine, locked / "run", "--size", "32x24", "--epochs", "1"),
         ("embed", run, mine, locked / "e.parquet"),
         ("evaluate", *tables, locked / "report", "--umap", "none"),
-        ("segment", other, sliding, locked / "segmentation"),
-        ("recognise", run, trial, "--model", segmented, "--out", locked / "predicted.mcap"),
+        ("segment", tiny_store, sliding_table, locked / "segmentation"),
+        ("recognise", segment_run, trial, "--model", segmented_folder, "--out", locked / "predicted.mcap"),
         ("experiment", plan, locked / "experiment"),
         ("demo", locked / "demo"),
     ]
-    for argv in cases:
-        result = in_namespace(read_only(locked), *argv)
+    for argv, result in zip(cases, each_in_namespace(read_only(locked), cases), strict=True):
         assert result.returncode == 2, (argv, result.stderr)
         line = error_line(result)
         assert str(locked) in line and "Read-only file system" in line, line

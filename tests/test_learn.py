@@ -76,12 +76,15 @@ def test_a_turned_view_moves_the_flow_and_turns_its_vectors():
 
 
 def test_training_brings_validation_loss_below_the_trivial_predictor(tiny_store, tmp_path):
-    """Held-out surgeon (one of B, C, D, chosen from the seed); the 14 motion columns, which flow sees."""
+    """Held-out surgeon (one of B, C, D, chosen from the seed); the 14 motion columns, which flow sees. On 2
+    cores of an AMD EPYC (fp32) this ends at 0.855 of trivial; 64x48 at Adam 3e-4 ended at 0.839 in 1.4
+    times the time."""
     settings = TrainSettings(
         tasks=("Suturing",),
-        size=(64, 48),
+        size=(40, 30),
         epochs=6,
         batch_size=16,
+        lr=6e-4,
         embedding_dim=32,
         policy="sliding",
         hop=5,
