@@ -238,3 +238,25 @@ def test_the_lock_clears_what_a_dead_writer_left_anywhere_in_the_folder(tmp_path
         path.write_text("half")
     with WriterLock(tmp_path, "folder"):
         assert not any(p.exists() for p in left) and mine.exists()
+
+
+def test_kill_9_of_an_experiment_then_the_same_command_completes_and_leaves_no_temporary(
+    tiny_store, tmp_path
+):
+    plan = tmp_path / "plan.toml"
+    recipe = 'name = "tiny"\nsize = "32x24"\nepochs = 2\nbatch-size = 8\nembedding_dim = 8\n'
+    evaluate = '[evaluate]\ntrees = 5\nprotocols = ["louo"]\ntargets = ["gesture"]\numap = "none"\n'
+    plan.write_text(f'store = "{tiny_store}"\ntasks = ["Suturing"]\n{evaluate}[[recipe]]\n{recipe}')
+    out = tmp_path / "experiment"
+    run = start("experiment", plan, out, "-q")
+    deadline = time.monotonic() + 120
+    while not (out / "runs" / "tiny" / CHECKPOINT).is_file() and time.monotonic() < deadline:
+        time.sleep(0.05)
+    run.kill()  # SIGKILL: no cleanup of any kind runs
+    run.wait(timeout=30)
+    assert run.returncode == -signal.SIGKILL
+    again = surgeme("experiment", plan, out, "-q")
+    assert again.returncode == 0, again.stderr
+    ranking = json.loads((out / "results.json").read_text())["ranking"]
+    assert [r["recipe"] for r in ranking if r["kind"] == "recipe"] == ["tiny"]
+    assert no_temporaries(out)
