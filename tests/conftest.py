@@ -28,6 +28,8 @@ from pathlib import Path
 import pytest
 from filelock import FileLock
 
+from surgeme.files import is_temporary
+
 _WORKERS = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
 if _WORKERS > 1:
     os.environ.setdefault("OMP_NUM_THREADS", str(max(1, (os.cpu_count() or 1) // _WORKERS)))
@@ -110,8 +112,6 @@ def error_line(result: subprocess.CompletedProcess) -> str:
 
 def no_temporaries(folder: Path) -> bool:
     """Whether no temporary file or folder of a writer is left anywhere under ``folder``."""
-    from surgeme.files import is_temporary
-
     return not [p for p in folder.rglob("*") if is_temporary(p)]
 
 

@@ -20,9 +20,10 @@ import os
 import re
 import struct
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -220,6 +221,24 @@ def read_text_as_readers_do(path: Path) -> str | None:
         return None
 
 
+def read_as_the_reference_does(
+    path: Path, read: Callable[[Path], Any], reference: Callable[[str], Any]
+) -> tuple[Any, Any] | None:
+    """``read(path)``, which must refuse ``path`` (in one line naming it) exactly where the strict
+    ``reference`` parser of its text finds no valid file: (what it read, what the reference read), or None
+    when it refused."""
+    decoded = read_text_as_readers_do(path)
+    expected = None if decoded is None else reference(decoded)
+    with surgeme_error_or_success(path) as raised:
+        parsed = read(path)
+    if raised:
+        assert isinstance(raised[0], JigsawsFormatError) and raised[0].path == path
+        assert expected is None, f"refused a valid file: {raised[0]}"
+        return None
+    assert expected is not None, "accepted a file its format does not allow"
+    return parsed, expected
+
+
 # --- reference parsers: the formats of docs/jigsaws.md, strictly -------------------------------------
 
 _NUMBER = re.compile(r"[+-]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?|[+-]?(?:inf|infinity|nan)", re.I)
@@ -326,15 +345,10 @@ META_ROWS = st.lists(
 def test_kinematics_parse_exactly_or_raise_one_line(rows: int, seed: int, ops: list[tuple]) -> None:
     text, values = kinematics_text(rows, seed)
     with user_file(mutate(text, ops), "Suturing_B001.txt") as path:
-        decoded = read_text_as_readers_do(path)
-        expected = None if decoded is None else expected_kinematics(decoded)
-        with surgeme_error_or_success(path) as raised:
-            parsed = read_kinematics(path)
-        if raised:
-            assert isinstance(raised[0], JigsawsFormatError) and raised[0].path == path
-            assert expected is None, f"refused a valid file: {raised[0]}"
+        read = read_as_the_reference_does(path, read_kinematics, expected_kinematics)
+        if read is None:
             return
-        assert expected is not None, "accepted a file that is not 76 ASCII numbers a row"
+        parsed, expected = read
         assert parsed.dtype == np.float64 and parsed.shape == expected.shape
         np.testing.assert_array_equal(parsed, expected)
         if not ops:  # the intact file round-trips its values to the printed precision
@@ -351,14 +365,12 @@ def test_transcriptions_parse_exactly_or_raise_one_line(
     segments: list[tuple[int, int, str]], n_frames: int | None, ops: list[tuple]
 ) -> None:
     with user_file(mutate(format_transcription(segments), ops), "Suturing_B001.txt") as path:
-        decoded = read_text_as_readers_do(path)
-        expected = None if decoded is None else expected_segments(decoded, n_frames)
-        with surgeme_error_or_success(path) as raised:
-            parsed = read_transcription(path, n_frames)
-        if raised:
-            assert isinstance(raised[0], JigsawsFormatError) and raised[0].path == path
-            assert expected is None, f"refused a valid file: {raised[0]}"
+        read = read_as_the_reference_does(
+            path, lambda p: read_transcription(p, n_frames), lambda text: expected_segments(text, n_frames)
+        )
+        if read is None:
             return
+        parsed, expected = read
         assert parsed == expected
         if not ops:
             assert parsed == tuple(Segment(g, start - 1, end - 1) for start, end, g in segments)
@@ -376,14 +388,10 @@ def test_meta_files_parse_exactly_or_raise_one_line(
     rows: list[tuple[str, str, tuple[int, ...]]], ops: list[tuple]
 ) -> None:
     with user_file(mutate(format_meta(rows), ops), "meta_file_Suturing.txt") as path:
-        decoded = read_text_as_readers_do(path)
-        expected = None if decoded is None else expected_meta(decoded)
-        with surgeme_error_or_success(path) as raised:
-            parsed = read_meta(path)
-        if raised:
-            assert isinstance(raised[0], JigsawsFormatError) and raised[0].path == path
-            assert expected is None, f"refused a valid file: {raised[0]}"
+        read = read_as_the_reference_does(path, read_meta, expected_meta)
+        if read is None:
             return
+        parsed, expected = read
         assert parsed == expected
         if not ops:
             assert parsed == {n: MetaRow(n, skill, sum(s), s) for n, skill, s in rows}
