@@ -465,8 +465,8 @@ def test_a_full_disk_in_ingest_and_train_is_one_line_and_leaves_no_temporary(
 def test_a_full_disk_while_the_cache_is_built_is_one_line_not_a_bus_error(
     store: Path, tmp_path: Path
 ) -> None:
-    """The cache's files are memory-mapped: written through the mapping, a sparse file on a full disk
-    killed the process with SIGBUS (exit 135) where this must be one line."""
+    """A full disk while the cache is written is one line naming the cache's file (the memory-mapped cache
+    of earlier versions was killed by SIGBUS, exit 135, here)."""
     disk = tmp_path / "disk"
     disk.mkdir()
     train = in_namespace(

@@ -13,6 +13,7 @@ import torch
 from tensordict import TensorDict
 
 from surgeme.errors import SurgemeError
+from surgeme.files import is_temporary
 from surgeme.ingest.jigsaws import read_kinematics
 from surgeme.store import (
     N_FIELDS,
@@ -25,6 +26,8 @@ from surgeme.store import (
     window_frames,
 )
 from surgeme.store.format import FLOW_SCALE
+from surgeme.store.cache import entry_key
+from surgeme.store.frame_pack import FramePack
 from surgeme.store.mcap_reader import read_flow
 
 
@@ -114,32 +117,72 @@ def test_both_cameras_stack_left_then_right_flow(stereo_store, tiny_store):
         open_cache(open_store(tiny_store), cameras=("left", "right"))
 
 
-def test_cache_is_reused_until_the_store_changes(tiny_store, tmp_path):
+def _entries(copy) -> dict[str, float]:
+    return {p.name: p.stat().st_mtime_ns for p in (copy / ".cache").iterdir() if not p.name.startswith(".")}
+
+
+def test_cache_entries_are_shared_by_selections_and_rebuilt_only_for_a_changed_trial(tiny_store, tmp_path):
     copy = tmp_path / "store"
     shutil.copytree(tiny_store, copy, ignore=shutil.ignore_patterns(".cache"))
     store = open_store(copy)
-    first = open_cache(store, ["Knot_Tying"], progress=False)
-    (first.root / "marker").touch()
-    again = open_cache(open_store(copy), ["Knot_Tying"], progress=False)
-    assert again.root == first.root and (again.root / "marker").exists()
+    everything = open_cache(store, progress=False)
+    built = _entries(copy)
+    assert len(built) == len(store.trials)
+    knots = open_cache(open_store(copy), ["Knot_Tying"], progress=False)
+    assert _entries(copy) == built  # a selection reads the entries of the run on all tasks
+    assert {f.name for f in knots.folders} < set(built)
+    store_bytes = sum(p.stat().st_size for p in copy.rglob("*.mcap"))
+    assert everything.nbytes <= 1.5 * store_bytes
 
     trial = store.trials.index[store.trials["task"] == "Knot_Tying"][0]
     path = store.path(trial)
-    path.write_bytes(path.read_bytes())  # same bytes, new file: the store changed
+    path.write_bytes(path.read_bytes())  # same bytes, new file: the trial changed
     rebuilt = open_cache(open_store(copy), ["Knot_Tying"], progress=False)
-    assert rebuilt.root != first.root and not first.root.exists()
-    assert not any(p.name.startswith(".tmp") for p in (copy / ".cache").iterdir())
+    after = _entries(copy)
+    gone, new = set(built) - set(after), set(after) - set(built)
+    assert len(gone) == len(new) == 1 and next(iter(gone)).startswith(trial)
+    assert all(after[name] == built[name] for name in set(after) & set(built))
+    assert not [p for p in (copy / ".cache").rglob("*") if is_temporary(p)]
+    np.testing.assert_array_equal(rebuilt.flow[0][0].read(3), knots.flow[0][0].read(3))
+
+
+def test_the_cache_of_an_earlier_version_is_removed(tiny_store, tmp_path):
+    copy = tmp_path / "store"
+    shutil.copytree(tiny_store, copy, ignore=shutil.ignore_patterns(".cache"))
+    earlier = copy / ".cache" / "0123456789abcdef0123"
+    (earlier / "data").mkdir(parents=True)
+    (earlier / "settings.json").write_text('{"version": 1}')
+    (earlier / "data" / "flow.memmap").write_bytes(b"\0" * 4096)
+    open_cache(open_store(copy), ["Knot_Tying"], progress=False)
+    assert not earlier.exists()
+
+
+def test_a_damaged_cache_file_is_an_error_naming_it(tiny_store, tmp_path):
+    copy = tmp_path / "store"
+    shutil.copytree(tiny_store, copy, ignore=shutil.ignore_patterns(".cache"))
+    cache = open_cache(open_store(copy), ["Knot_Tying"], progress=False)
+    pack = cache.flow[0][0].path
+    data = bytearray(pack.read_bytes())
+    frame = 3
+    data[int(cache.flow[0][0]._offsets[frame]) + 20] ^= 0xFF
+    pack.write_bytes(bytes(data))
+    with pytest.raises(SurgemeError, match=f"{pack}: frame 3 is damaged"):
+        FramePack(pack).read(frame)
+    pack.write_bytes(b"")
+    with pytest.raises(SurgemeError, match="not a frame pack"):
+        open_cache(open_store(copy), ["Knot_Tying"], progress=False)
 
 
 def test_a_half_built_cache_of_a_killed_process_is_removed(tiny_store, tmp_path):
     copy = tmp_path / "store"
     shutil.copytree(tiny_store, copy, ignore=shutil.ignore_patterns(".cache"))
     gone = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True)
-    abandoned = copy / ".cache" / f".0123abcd.tmp{int(gone.stdout)}-deadbeef"
-    alive = copy / ".cache" / f".0123abcd.tmp{os.getpid()}-cafecafe"
-    for folder in (abandoned, alive):
-        folder.mkdir(parents=True)
-        (folder / "flow.memmap").write_bytes(b"half written")
+    entry = copy / ".cache" / entry_key(open_store(copy), "Knot_Tying_B001")
+    entry.mkdir(parents=True)
+    abandoned = entry / f".flow-left.pack.tmp{int(gone.stdout)}-deadbeef"
+    alive = entry / f".flow-left.pack.tmp{os.getpid()}-cafecafe"
+    for path in (abandoned, alive):
+        path.write_bytes(b"half written")
     open_cache(open_store(copy), ["Knot_Tying"], progress=False)
     assert not abandoned.exists() and alive.exists()
 

@@ -5,8 +5,8 @@ other frame, and SliceSampler has no stride (it would need each trial stored twi
 trajectories, doubling the cache); it also draws arbitrary starts with replacement, whereas the ``segment``
 policy allows only segment starts, an epoch must visit each window once, distributed ranks must read
 disjoint shares, and an exact resume needs the order to be a pure function of (seed, epoch). So the
-storage (``WindowStorage``) maps window rows to cache rows and copies each window's 25 strided fields
-straight from the memory map, and the sampler (``WindowSampler``) walks a seeded
+storage (``WindowStorage``) maps window rows to cache entries and decompresses each window's 25 strided
+fields from the trial's frame pack, and the sampler (``WindowSampler``) walks a seeded
 per-epoch permutation, split between ranks like ``DistributedSampler``.
 
 Batches are TensorDicts with ``flow`` (B, 25, 2 or 4, H, W) int16, still quantised but centred (the stored
@@ -32,7 +32,7 @@ from torchrl.data.replay_buffers.samplers import Sampler
 from torchrl.data.replay_buffers.storages import Storage
 
 from surgeme.store.cache import TrialCache
-from surgeme.store.format import FLOW_OFFSET, FLOW_SCALE, N_FIELDS, OFFSETS, STRIDE, WINDOW_FRAMES
+from surgeme.store.format import FLOW_OFFSET, FLOW_SCALE, N_FIELDS, OFFSETS, STRIDE
 from surgeme.vocabulary import UNLABELLED
 
 
@@ -51,11 +51,12 @@ class WindowStorage(Storage):
         super().__init__(max_size=len(windows))
         self.cache = cache
         self.windows = windows.reset_index(drop=True)
-        flow_start, kinematics_start = cache.offsets(self.windows)
-        self.flow_start = flow_start
-        self.kinematics_start = kinematics_start + kinematics_shift
-        self.frame_start = kinematics_start
-        self.start_frame = torch.tensor(self.windows["start_frame"].to_numpy(np.int64))
+        self.position = cache.positions(self.windows)
+        start = self.windows["start_frame"].to_numpy(np.int64)
+        self.first_field = start
+        self.frame_start = cache.trials["kinematics_offset"].to_numpy(np.int64)[self.position] + start
+        self.kinematics_start = self.frame_start + kinematics_shift
+        self.start_frame = torch.tensor(start)
         self.trials = sorted(self.windows["trial"].unique())
         self.gestures = sorted(g for g in self.windows["gesture"].unique() if g != UNLABELLED)
         self.trial_code = torch.tensor(self.windows["trial"].map(self.trials.index).to_numpy(np.int64))
@@ -64,13 +65,11 @@ class WindowStorage(Storage):
         self.pin_memory = pin_memory
         self.slots: list[torch.Tensor | None] = [None] * slots
         self._next_slot = 0
-        self._flow = cache.data["flow"].numpy()
-        self._kinematics = cache.data["kinematics"].numpy()
-        self._image = cache.data["image"].numpy() if "image" in cache.data else None
+        self._flow_shape = (2 * len(cache.cameras), *cache.frame_size)
 
     def _flow_output(self, n: int) -> torch.Tensor:
         """Where a batch's flow goes: a fresh tensor, or the next of the reused slots."""
-        shape = (n, N_FIELDS, *self._flow.shape[1:])
+        shape = (n, N_FIELDS, *self._flow_shape)
         if not self.slots:
             return torch.empty(shape, dtype=torch.int16, pin_memory=self.pin_memory)
         index = self._next_slot % len(self.slots)
@@ -85,12 +84,17 @@ class WindowStorage(Storage):
         rows = index.numpy()
         flow = self._flow_output(len(rows))
         target = flow.numpy().view(np.uint16)
-        # One strided slice per window, copied by numpy (which releases the GIL, so the prefetch thread
-        # runs beside the learner): several times faster than torch's uint16 index_select here. Flipping
-        # the top bit while copying turns the stored ``q`` into the int16 ``q - 32768``.
-        for i, start in enumerate(self.flow_start[rows]):
-            np.bitwise_xor(self._flow[start : start + WINDOW_FRAMES - 1 : STRIDE], CENTRE_BIT, out=target[i])
-        kinematics = self._kinematics[(self.kinematics_start[rows, None] + OFFSETS).reshape(-1)]
+        # Each field decompressed from its frame pack and copied into place by numpy (both release the
+        # GIL, so the prefetch thread runs beside the learner). Flipping the top bit while copying turns
+        # the stored ``q`` into the int16 ``q - 32768``.
+        for i, row in enumerate(rows):
+            packs = self.cache.flow[self.position[row]]
+            first = int(self.first_field[row])
+            for j in range(N_FIELDS):
+                for c, pack in enumerate(packs):
+                    field = pack.read(first + STRIDE * j)
+                    np.bitwise_xor(field, CENTRE_BIT, out=target[i, j, 2 * c : 2 * c + 2])
+        kinematics = self.cache.kinematics[(self.kinematics_start[rows, None] + OFFSETS).reshape(-1)]
         kinematics = torch.from_numpy(kinematics).view(len(rows), N_FIELDS, -1)
         batch = {
             "flow": flow,
@@ -100,9 +104,15 @@ class WindowStorage(Storage):
             "trial": self.trial_code[index],
             "gesture": self.gesture_code[index],
         }
-        if self._image is not None:
-            image = self._image[(self.frame_start[rows, None] + OFFSETS).reshape(-1)]
-            batch["image"] = torch.from_numpy(image).view(len(rows), N_FIELDS, *image.shape[1:])
+        if self.cache.image is not None:
+            image = np.empty((len(rows), N_FIELDS, len(self.cache.cameras), *self.cache.frame_size), np.uint8)
+            for i, row in enumerate(rows):
+                packs = self.cache.image[self.position[row]]
+                first = int(self.first_field[row])
+                for j in range(N_FIELDS):
+                    for c, pack in enumerate(packs):
+                        image[i, j, c] = pack.read(first + STRIDE * j)
+            batch["image"] = torch.from_numpy(image)
         return TensorDict(batch, batch_size=[len(rows)])
 
     def set(self, cursor: int, data: Any, *, set_cursor: bool = True):

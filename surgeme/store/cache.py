@@ -1,22 +1,22 @@
-"""The decoded cache: every selected trial's quantised flow and kinematics in one memory-mapped TensorDict.
+"""The decoded cache: each trial's flow fields, kinematics and (when asked for) grayscale frames, decoded
+once from the store and kept where a window's 25 fields are quick to read.
 
-Built once per (store contents, tasks, cameras) under ``<store>/.cache/<key>/`` (or ``<cache_dir>/<key>/``
-for a store the user cannot write), where the key hashes the store's tables, the trials' file sizes and
-times and the settings; any change to the store gives a new key, so a stale cache is never read. One
-process builds at a time (the cache folder's ``WriterLock``: a second one waits, then finds the cache
-built), never while ingest is writing the store, in a temporary folder renamed into place when complete:
-a killed build leaves no half cache, and the next build removes the temporary folder of a dead one. The
-memory-mapped files get their disk blocks before they are written (``reserve``), so a full disk is an
-error naming the file, never a SIGBUS; a reader maps only a finished cache, which is never written again
-(a changed store gets a new key and folder, and superseded caches are unlinked, not truncated).
-Building a new cache removes the caches it supersedes (same tasks and cameras, older store contents).
-Every read from the store checks chunk CRCs, so the cache never holds silently damaged data.
+One entry per trial, ``<store>/.cache/<trial>-<key>/`` (or under ``cache_dir`` for a store the user
+cannot write), shared by every selection of tasks: a run on all tasks and one on Suturing alone read the
+same Suturing entries. The key hashes the trial's file (size, modification time) and its row in the
+index, so a re-ingested trial gets a new entry and the one it supersedes is removed; the other trials'
+entries stay. An entry holds ``kinematics.npy`` (n_frames, 76) float32, ``flow-<camera>.pack`` (a frame
+pack of the quantised (2, H, W) uint16 fields, ``surgeme.store.frame_pack``) and, for learners that read
+the video, ``image-<camera>.pack`` ((H, W) uint8 frames at the flow's size). Each field is compressed
+on its own, so the cache takes about the store's flow bytes on disk (the uncompressed fields would take
+five times that) while a window still costs only its own 25 fields to read.
 
-Layout: ``data`` holds ``flow`` (total flow fields, 2 per camera, H, W) uint16 (the store's quantisation,
-cameras stacked along channels), ``kinematics`` (total frames, 76) float32 and, when asked for,
-``image`` (total frames, cameras, H, W) uint8: each video frame in grayscale at the flow's size, trials
-concatenated in name order; ``trials.parquet`` gives each trial's row offsets. Flow stays quantised:
-casting to float happens on the training device.
+One process builds at a time (the cache folder's ``WriterLock``: a second one waits, then finds the
+entries built), never while ingest is writing the store. Every file is written under a temporary name
+and renamed into place when complete: a killed build leaves no half file, and the next build removes
+the temporary files of a dead one. Every read from the store checks chunk CRCs, and every field in the
+cache carries a checksum, so the cache never holds silently damaged data. Caches of earlier versions (one
+folder of uncompressed memory maps per selection) are removed when an entry is built.
 """
 
 from __future__ import annotations
@@ -24,68 +24,75 @@ from __future__ import annotations
 import errno
 import hashlib
 import json
-import os
 import shutil
 from collections.abc import Iterable
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
-import torch
-from tensordict import TensorDict
 
 from surgeme.console import progress as show_progress
 from surgeme.errors import SurgemeError
-from surgeme.files import temporary_path
+from surgeme.files import atomic_path
 from surgeme.locks import WriterLock, held_by_other
+from surgeme.store.frame_pack import FramePack, write_pack
 from surgeme.store.store import Store
-from surgeme.vocabulary import N_KINEMATICS
 
-CACHE_VERSION = 1
+CACHE_VERSION = 2
 CACHE_FOLDER = ".cache"
-_SETTINGS = "settings.json"
+_KINEMATICS = "kinematics.npy"
+_EARLIER_SETTINGS = "settings.json"
+"""The file that marks a cache folder of version 1."""
 
 
 class TrialCache:
-    """An opened cache: ``data`` (the memory-mapped TensorDict) and ``trials`` (offsets per trial name)."""
+    """The cache entries of a selection of trials, in name order.
 
-    def __init__(self, root: Path) -> None:
-        self.root = root
-        self.data = TensorDict.load_memmap(root / "data")
-        self.trials = (
-            pd.read_parquet(root / "trials.parquet").set_index("trial", drop=False).rename_axis(None)
+    ``trials`` has one row per trial (``trial``, ``task``, ``surgeon``, ``n_frames`` and
+    ``kinematics_offset``, its first row in ``kinematics``); ``kinematics`` is every trial's kinematics
+    concatenated, (total frames, 76) float32, in memory; ``flow[i][c]`` and ``image[i][c]`` are trial i's
+    frame packs for camera c."""
+
+    def __init__(self, folders: list[Path], trials: pd.DataFrame, cameras: tuple[str, ...], images: bool):
+        self.folders = folders
+        self.cameras = cameras
+        n_frames = trials["n_frames"].to_numpy(np.int64)
+        self.trials = trials.assign(kinematics_offset=np.concatenate([[0], np.cumsum(n_frames)[:-1]]))
+        self.kinematics = np.concatenate([np.load(folder / _KINEMATICS) for folder in folders])
+        self.flow = [[FramePack(folder / _pack("flow", c)) for c in cameras] for folder in folders]
+        self.image = (
+            [[FramePack(folder / _pack("image", c)) for c in cameras] for folder in folders]
+            if images
+            else None
         )
-        self.settings = json.loads((root / _SETTINGS).read_text())
 
     @property
     def frame_size(self) -> tuple[int, int]:
         """(height, width) of the cached flow."""
-        return tuple(self.data["flow"].shape[-2:])
+        return self.flow[0][0].shape[-2:]
 
-    def offsets(self, windows: pd.DataFrame) -> tuple[np.ndarray, np.ndarray]:
-        """Row of each window's first flow field and first kinematics row in ``data``."""
-        missing = sorted(set(windows["trial"]) - set(self.trials.index))
-        if missing:
+    @property
+    def nbytes(self) -> int:
+        """The entries' bytes on disk."""
+        return sum(p.stat().st_size for folder in self.folders for p in folder.iterdir())
+
+    def positions(self, windows: pd.DataFrame) -> np.ndarray:
+        """Each window's trial as a position in ``trials`` (and in ``flow`` and ``image``)."""
+        index = pd.Index(self.trials["trial"])
+        positions = index.get_indexer(windows["trial"])
+        if (positions < 0).any():
+            missing = sorted(set(windows["trial"]) - set(index))
             raise KeyError(f"trials not in the cache: {missing[:3]}")
-        trials = self.trials.loc[windows["trial"]]
-        start = windows["start_frame"].to_numpy(np.int64)
-        return trials["flow_offset"].to_numpy() + start, trials["kinematics_offset"].to_numpy() + start
+        return positions
 
 
-def cache_key(
-    store: Store, tasks: Iterable[str] | None, cameras: tuple[str, ...], images: bool = False
-) -> tuple[str, dict]:
-    """The cache folder name for these settings and the settings it records."""
-    tasks = store.select_tasks(tasks)
-    names = _trial_names(store, tasks)
-    settings = {
-        "version": CACHE_VERSION,
-        "tasks": tasks,
-        "cameras": list(store.check_cameras(cameras, names)),
-        "images": images,
-        "store": store.fingerprint(names),
-    }
-    return hashlib.sha256(json.dumps(settings, sort_keys=True).encode()).hexdigest()[:20], settings
+def entry_key(store: Store, trial: str) -> str:
+    """The name of ``trial``'s entry: its name and a hash of its file and its index row."""
+    stat = store.existing(trial).stat()
+    row = store.trials.loc[trial]
+    described = [CACHE_VERSION, trial, stat.st_size, stat.st_mtime_ns]
+    described += [str(row[c]) for c in ("n_frames", "height", "width", "cameras") if c in row.index]
+    return f"{trial}-{hashlib.sha256(json.dumps(described).encode()).hexdigest()[:16]}"
 
 
 def cache_folder(store: Store, cache_dir: Path | str | None = None) -> Path:
@@ -102,12 +109,42 @@ def open_cache(
     cache_dir: Path | str | None = None,
     progress: bool = True,
 ) -> TrialCache:
-    """The cache for these settings (``images``: with the grayscale video frames), built if it is not yet."""
-    key, settings = cache_key(store, tasks, cameras, images)
+    """The cache of these tasks' trials (``images``: with the grayscale video frames), building the
+    entries that are missing."""
+    tasks = store.select_tasks(tasks)
+    names = sorted(store.trials.index[store.trials["task"].isin(tasks)])
+    cameras = store.check_cameras(tuple(cameras), names)
+    rows = store.trials.loc[names]
+    sizes = set(zip(rows["height"], rows["width"], strict=True))
+    if len(sizes) != 1:
+        raise SurgemeError(f"trials of different sizes {sorted(sizes)} cannot share a cache")
     folder = cache_folder(store, cache_dir)
-    final = folder / key
-    if (final / _SETTINGS).is_file():
-        return TrialCache(final)
+    entries = [folder / entry_key(store, name) for name in names]
+    wanted = [_KINEMATICS] + [_pack(kind, c) for kind in ("flow", "image")[: 1 + images] for c in cameras]
+    todo = [(name, entry) for name, entry in zip(names, entries, strict=True) if _missing(entry, wanted)]
+    if todo:
+        _build(store, folder, todo, cameras, images, progress)
+    table = rows[["trial", "task", "surgeon", "n_frames"]].reset_index(drop=True)
+    return TrialCache(entries, table, cameras, images)
+
+
+def _pack(kind: str, camera: str) -> str:
+    return f"{kind}-{camera}.pack"
+
+
+def _missing(entry: Path, wanted: list[str]) -> list[str]:
+    return [name for name in wanted if not (entry / name).is_file()]
+
+
+def _build(
+    store: Store,
+    folder: Path,
+    todo: list[tuple[str, Path]],
+    cameras: tuple[str, ...],
+    images: bool,
+    progress: bool,
+) -> None:
+    """Build the missing files of these entries, one process at a time."""
     writer = held_by_other(store.root)
     if writer is not None:
         raise SurgemeError(f"{store.root}: the store is being written by {writer}; wait for it to finish")
@@ -122,97 +159,54 @@ def open_cache(
             "choose a folder for it with --cache-dir"
         ) from None
     try:
-        if not (final / _SETTINGS).is_file():  # another process may have built it while we waited
-            temporary = temporary_path(final)
-            try:
-                _build(store, settings, temporary, progress)
-                os.rename(temporary, final)
-            finally:
-                shutil.rmtree(temporary, ignore_errors=True)
-            _remove_superseded(folder, key, settings)
+        n_fields = sum(int(store.trials.loc[name, "n_frames"]) - 1 for name, _ in todo) * len(cameras)
+        bar = show_progress(n_fields, "caching flow", "fields", enabled=progress)
+        for name, entry in todo:  # another process may have built some while this one waited
+            _build_entry(store, name, entry, cameras, images, bar)
+            _remove_superseded(folder, name, entry)
+        bar.close()
+        _remove_earlier_versions(folder)
     finally:
         lock.release()
-    return TrialCache(final)
 
 
-def _trial_names(store: Store, tasks: list[str]) -> list[str]:
-    return sorted(store.trials.index[store.trials["task"].isin(tasks)])
+def _build_entry(store: Store, trial: str, entry: Path, cameras: tuple[str, ...], images: bool, bar) -> None:
+    entry.mkdir(parents=True, exist_ok=True)
+    row = store.trials.loc[trial]
+    height, width = int(row["height"]), int(row["width"])
+    if not (entry / _KINEMATICS).is_file():
+        with atomic_path(entry / _KINEMATICS) as temporary, open(temporary, "wb") as stream:
+            np.save(stream, store.kinematics(trial).astype(np.float32))
+    for camera in cameras:
+        if not (entry / _pack("flow", camera)).is_file():
+            write_pack(
+                entry / _pack("flow", camera),
+                _counted(store.iter_flow(trial, camera), bar),
+                (2, height, width),
+                np.uint16,
+            )
+        else:
+            bar.update(int(row["n_frames"]) - 1)
+        if images and not (entry / _pack("image", camera)).is_file():
+            frames = store.gray_frames(trial, camera, (width, height))
+            write_pack(entry / _pack("image", camera), iter(frames), (height, width), np.uint8)
 
 
-def _build(store: Store, settings: dict, folder: Path, progress: bool) -> None:
-    names = _trial_names(store, settings["tasks"])
-    cameras = settings["cameras"]
-    rows = store.trials.loc[names]
-    n_frames = rows["n_frames"].to_numpy(np.int64)
-    flow_offsets = np.concatenate([[0], np.cumsum(n_frames - 1)])
-    kinematics_offsets = np.concatenate([[0], np.cumsum(n_frames)])
-    sizes = set(zip(rows["height"], rows["width"], strict=True))
-    if len(sizes) != 1:
-        raise SurgemeError(f"trials of different sizes {sorted(sizes)} cannot share a cache")
-    height, width = sizes.pop()
-    shape = {
-        "flow": ((int(flow_offsets[-1]), 2 * len(cameras), int(height), int(width)), torch.uint16),
-        "kinematics": ((int(kinematics_offsets[-1]), N_KINEMATICS), torch.float32),
-    }
-    if settings.get("images"):
-        shape["image"] = ((int(kinematics_offsets[-1]), len(cameras), int(height), int(width)), torch.uint8)
-    meta = TensorDict({k: torch.empty(s, dtype=d, device="meta") for k, (s, d) in shape.items()}, [])
-    data = meta.memmap_like(folder / "data")
-    reserve(folder / "data", folder.parent)
-    flow = data["flow"].numpy()
-    kinematics = data["kinematics"].numpy()
-    image = data["image"].numpy() if "image" in shape else None
-    bar = show_progress(int(flow_offsets[-1]) * len(cameras), "caching flow", "fields", enabled=progress)
-    for index, trial in enumerate(names):
-        kinematics[kinematics_offsets[index] : kinematics_offsets[index + 1]] = store.kinematics(trial)
-        for channel, camera in enumerate(cameras):
-            start = int(flow_offsets[index])
-            for row, field in enumerate(store.iter_flow(trial, camera), start=start):
-                flow[row, 2 * channel : 2 * channel + 2] = field
-                bar.update()
-            if image is not None:
-                first = int(kinematics_offsets[index])
-                image[first : first + n_frames[index], channel] = store.gray_frames(
-                    trial, camera, (width, height)
-                )
-    bar.close()
-    pd.DataFrame(
-        {
-            "trial": names,
-            "task": rows["task"].to_numpy(),
-            "surgeon": rows["surgeon"].to_numpy(),
-            "n_frames": n_frames,
-            "flow_offset": flow_offsets[:-1],
-            "kinematics_offset": kinematics_offsets[:-1],
-        }
-    ).to_parquet(folder / "trials.parquet")
-    (folder / _SETTINGS).write_text(json.dumps(settings, indent=1))
+def _counted(fields: Iterable[np.ndarray], bar) -> Iterable[np.ndarray]:
+    for field in fields:
+        yield field
+        bar.update()
 
 
-def reserve(folder: Path, where: Path) -> None:
-    """Give the memory-mapped files in ``folder`` their disk blocks before anything is written through the
-    mapping. The files start sparse: on a full disk, writing a page of one kills the process with SIGBUS
-    instead of raising, whereas reserving the blocks fails here with an OSError (ENOSPC) naming ``where``
-    (the cache folder, not its temporary)."""
-    for path in sorted(folder.glob("*.memmap")):
-        fd = os.open(path, os.O_RDWR)
-        try:
-            if hasattr(os, "posix_fallocate"):
-                os.posix_fallocate(fd, 0, os.fstat(fd).st_size)
-        except OSError as error:
-            raise OSError(error.errno, f"{error.strerror} for the decoded cache", str(where)) from None
-        finally:
-            os.close(fd)
+def _remove_superseded(folder: Path, trial: str, entry: Path) -> None:
+    """Drop the entries of ``trial`` made from earlier contents of its file."""
+    for other in folder.glob(f"{trial}-*"):
+        if other != entry and other.is_dir() and other.name.rsplit("-", 1)[0] == trial:
+            shutil.rmtree(other, ignore_errors=True)
 
 
-def _remove_superseded(folder: Path, key: str, settings: dict) -> None:
-    """Drop caches of the same tasks and cameras built from older store contents."""
+def _remove_earlier_versions(folder: Path) -> None:
+    """Drop caches of earlier versions, which no surgeme of this version reads."""
     for other in folder.iterdir():
-        if other.name == key or other.name.startswith("."):
-            continue
-        try:
-            recorded = json.loads((other / _SETTINGS).read_text())
-        except (OSError, ValueError):
-            continue
-        if recorded.get("tasks") == settings["tasks"] and recorded.get("cameras") == settings["cameras"]:
+        if not other.name.startswith(".") and (other / _EARLIER_SETTINGS).is_file():
             shutil.rmtree(other, ignore_errors=True)
