@@ -1,10 +1,13 @@
-"""Atomic checkpoints: written beside the target and renamed over it, so a kill never leaves half a file."""
+"""A run's checkpoint: the ``Checkpoint`` record, written atomically (beside the target and renamed over
+it, so a kill never leaves half a file) and read back through the record, never by key."""
 
 from __future__ import annotations
 
+import dataclasses
 import io
 import pickle
 import zipfile
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -12,28 +15,87 @@ import torch
 
 from surgeme.errors import SurgemeError
 from surgeme.files import write_atomic
+from surgeme.learners.settings import TrainSettings
 
+CHECKPOINT_FORMAT = 1
+"""The version of ``Checkpoint``; a checkpoint that records a newer one is refused (a newer surgeme wrote
+it)."""
 REQUIRED = ("model", "optimiser", "settings", "standardiser", "epoch", "step", "rng")
 
 
+@dataclass(frozen=True)
+class Checkpoint:
+    """A run's state after a step: enough to resume it exactly (``surgeme.learners.train``) or to embed
+    with its weights. ``history``, ``running`` and ``val_surgeons`` may be missing in an older file."""
+
+    model: dict[str, torch.Tensor]
+    optimiser: dict[str, Any]
+    settings: TrainSettings
+    standardiser: dict[str, torch.Tensor]
+    """``Standardiser.state_dict()``."""
+    epoch: int
+    """Epochs completed."""
+    step: int
+    """Steps taken in epoch ``epoch`` (0 at an epoch's end)."""
+    rng: dict[str, Any]
+    """``rng_state()``."""
+    history: list[dict[str, float]] = field(default_factory=list)
+    """One metrics row per completed epoch."""
+    running: dict[str, float] = field(default_factory=dict)
+    """The epoch's sums so far (the training loop's ``_Running``)."""
+    val_surgeons: tuple[str, ...] = ()
+    format: int = CHECKPOINT_FORMAT
+
+    def to_dict(self) -> dict[str, Any]:
+        """What ``torch.save`` writes: the fields as they are (no tensor copied), the settings as JSON."""
+        state = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+        return state | {"settings": self.settings.to_json(), "val_surgeons": list(self.val_surgeons)}
+
+    @classmethod
+    def from_dict(cls, data: Any, path: Path | str) -> Checkpoint:
+        """The record of ``path``'s state; a checkpoint without ``format`` (as written before the record
+        had one) is version 1. Keys this version does not know are left out."""
+        version = data.get("format", 1) if isinstance(data, dict) else 1
+        if not isinstance(version, int) or version > CHECKPOINT_FORMAT:
+            raise SurgemeError(
+                f"{path}: a checkpoint of format {version}, newer than this surgeme reads "
+                f"({CHECKPOINT_FORMAT}); upgrade surgeme"
+            )
+        missing = [k for k in REQUIRED if not isinstance(data, dict) or k not in data]
+        if missing:
+            raise SurgemeError(f"{path}: not a surgeme checkpoint (lacks {', '.join(missing)})")
+        known = {f.name for f in dataclasses.fields(cls)}
+        values = {k: v for k, v in data.items() if k in known}
+        values["format"] = version
+        try:
+            values["settings"] = TrainSettings.from_json(values["settings"])
+            values["val_surgeons"] = tuple(values.get("val_surgeons", ()))
+            return cls(**values)
+        except (TypeError, ValueError, AttributeError) as error:
+            raise SurgemeError(f"{path}: unreadable checkpoint ({error})") from None
+
+
 def save_checkpoint(path: Path, state: dict[str, Any]) -> None:
-    """Serialise in memory, then write atomically: torch's own file writer turns a full disk into an
-    opaque RuntimeError, a plain write gives the OSError that names the file."""
+    """Write a checkpoint's state (``Checkpoint.to_dict()``). Serialised in memory, then written
+    atomically: torch's own file writer turns a full disk into an opaque RuntimeError, a plain write gives
+    the OSError that names the file."""
     buffer = io.BytesIO()
     torch.save(state, buffer)
     write_atomic(path, buffer.getvalue(), durable=True)
 
 
-def load_checkpoint(path: Path) -> dict[str, Any]:
-    """The checkpoint's state; an unreadable or incomplete file is a ``SurgemeError``."""
+def read_checkpoint(path: Path) -> Checkpoint:
+    """The checkpoint at ``path``; an unreadable, incomplete or newer file is a ``SurgemeError``."""
     try:
         state = torch.load(path, map_location="cpu", weights_only=True)
     except (OSError, RuntimeError, EOFError, ValueError, pickle.UnpicklingError, zipfile.BadZipFile) as error:
         raise SurgemeError(f"{path}: not a readable checkpoint ({str(error).splitlines()[0]})") from None
-    missing = [k for k in REQUIRED if not isinstance(state, dict) or k not in state]
-    if missing:
-        raise SurgemeError(f"{path}: not a surgeme checkpoint (lacks {', '.join(missing)})")
-    return state
+    return Checkpoint.from_dict(state, path)
+
+
+def load_checkpoint(path: Path) -> dict[str, Any]:
+    """``read_checkpoint``'s record as the state dict, for readers that hand its parts to torch."""
+    return read_checkpoint(path).to_dict()
 
 
 def rng_state() -> dict[str, Any]:

@@ -1,7 +1,7 @@
 """A training run's folder: what ``surgeme train`` writes there and every later stage reads.
 
-``RUN/checkpoint.pt`` (weights, optimiser, standardiser, position; written atomically each epoch),
-``RUN/settings.json`` (the run's ``TrainSettings`` and the validation surgeons it used),
+``RUN/checkpoint.pt`` (a ``Checkpoint``: weights, optimiser, standardiser, position; written atomically
+each epoch), ``RUN/settings.json`` (the run's ``TrainSettings`` and the validation surgeons it used),
 ``RUN/metrics.csv`` (one row per epoch, ``METRICS_COLUMNS``) and ``RUN/loss.png`` (the loss curve).
 This module imports neither torch nor the training code, so that evaluation can read a run cheaply.
 """

@@ -28,7 +28,13 @@ from surgeme.errors import SurgemeError
 from surgeme.files import is_temporary, write_atomic
 from surgeme.learners import distributed
 from surgeme.learners.augment import random_views
-from surgeme.learners.checkpoint import load_checkpoint, rng_state, save_checkpoint, set_rng_state
+from surgeme.learners.checkpoint import (
+    Checkpoint,
+    read_checkpoint,
+    rng_state,
+    save_checkpoint,
+    set_rng_state,
+)
 from surgeme.learners.heap import retained_heap
 from surgeme.learners.inputs import model_input
 from surgeme.learners.model import input_channels
@@ -154,7 +160,7 @@ def train(
         distributed.stop(process)
 
 
-def _previous_state(run: Path, settings: TrainSettings, resume: bool) -> dict | None:
+def _previous_state(run: Path, settings: TrainSettings, resume: bool) -> Checkpoint | None:
     """The checkpoint to resume from, after checking that the folder holds this run and nothing else."""
     checkpoint = run / CHECKPOINT
     recorded = None
@@ -165,8 +171,8 @@ def _previous_state(run: Path, settings: TrainSettings, resume: bool) -> dict | 
             raise SurgemeError(
                 f"{run} already holds a run; pass --resume to continue it, or choose a new folder"
             )
-        state = load_checkpoint(checkpoint)
-        recorded = TrainSettings.from_json(state["settings"])
+        state = read_checkpoint(checkpoint)
+        recorded = state.settings
     elif (run / SETTINGS_FILE).exists():
         state, recorded = None, read_settings(run / SETTINGS_FILE)
     else:
@@ -229,7 +235,7 @@ def _train(
     store: Store,
     run: Path,
     settings: TrainSettings,
-    state: dict | None,
+    state: Checkpoint | None,
     process: distributed.Process,
     options: _Options,
 ) -> pd.DataFrame:
@@ -250,12 +256,12 @@ def _train(
         )
         epoch, step, history, running = 0, 0, [], _Running()
     else:
-        model.load_state_dict(state["model"])
-        optimiser.load_state_dict(state["optimiser"])
-        set_rng_state(state["rng"])
-        standardiser = Standardiser.from_state_dict(state["standardiser"])
-        epoch, step, history = state["epoch"], state["step"], state["history"]
-        running = _Running(**state["running"])
+        model.load_state_dict(state.model)
+        optimiser.load_state_dict(state.optimiser)
+        set_rng_state(state.rng)
+        standardiser = Standardiser.from_state_dict(state.standardiser)
+        epoch, step, history = state.epoch, state.step, state.history
+        running = _Running(**state.running)
     if process.main:
         run.mkdir(parents=True, exist_ok=True)
         used = {"val_surgeons_used": list(split.val_surgeons), "compute_used": compute.describe()}
@@ -267,21 +273,19 @@ def _train(
 
     def save(epoch: int, step: int) -> None:
         if process.main:
-            save_checkpoint(
-                run / CHECKPOINT,
-                {
-                    "model": model.state_dict(),
-                    "optimiser": optimiser.state_dict(),
-                    "settings": settings.to_json(),
-                    "standardiser": standardiser.state_dict(),
-                    "epoch": epoch,
-                    "step": step,
-                    "history": history,
-                    "running": dataclasses.asdict(running),
-                    "rng": rng_state(),
-                    "val_surgeons": list(split.val_surgeons),
-                },
+            checkpoint = Checkpoint(
+                model=model.state_dict(),
+                optimiser=optimiser.state_dict(),
+                settings=settings,
+                standardiser=standardiser.state_dict(),
+                epoch=epoch,
+                step=step,
+                rng=rng_state(),
+                history=history,
+                running=dataclasses.asdict(running),
+                val_surgeons=split.val_surgeons,
             )
+            save_checkpoint(run / CHECKPOINT, checkpoint.to_dict())
 
     buffer = make_buffer(
         cache,

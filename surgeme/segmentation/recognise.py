@@ -24,6 +24,7 @@ import torch
 from surgeme.errors import SurgemeError
 from surgeme.files import remove_abandoned
 from surgeme.segmentation import model as tcn
+from surgeme.segmentation.models_file import EVERY_TRIAL, ModelsFile, TemporalModel, read_models
 from surgeme.segmentation.online import (
     LAG_FRAMES,
     Prediction,
@@ -34,7 +35,6 @@ from surgeme.segmentation.online import (
     torch_encoder,
 )
 from surgeme.segmentation.recording import PredictionWriter
-from surgeme.segmentation.run import EVERY_TRIAL, MODELS_FILE, MODELS_FORMAT
 from surgeme.segmentation.settings import RecogniseSettings
 from surgeme.store.flow import flow_function
 
@@ -43,46 +43,30 @@ if TYPE_CHECKING:
     from surgeme.learners.settings import TrainSettings
 
 
-def load_models(folder: Path | str) -> dict:
-    """The content of a ``segment`` output's ``models.pt``, checked to be one this surgeme reads."""
-    path = Path(folder) / MODELS_FILE
-    if not path.is_file():
-        raise SurgemeError(
-            f"{folder}: no {MODELS_FILE}; run surgeme segment with the embeddings features to make one"
-        )
-    try:
-        content = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as error:  # whatever torch raises on a damaged or foreign file
-        raise SurgemeError(f"{path}: not a readable models file ({str(error).splitlines()[0]})") from None
-    if not isinstance(content, dict) or content.get("format") != MODELS_FORMAT:
-        raise SurgemeError(f"{path}: not a models file of this surgeme (format {MODELS_FORMAT})")
-    return content
-
-
 @dataclass(frozen=True)
 class Chosen:
     """The causal model to run and what it is."""
 
     task: str
     classes: list[str]
-    model: dict
+    model: TemporalModel
     description: str
 
 
-def choose(content: dict, source: Source, settings: RecogniseSettings, folder: Path) -> Chosen:
-    tasks = sorted(content["tasks"])
+def choose(content: ModelsFile, source: Source, settings: RecogniseSettings, folder: Path) -> Chosen:
+    tasks = sorted(content.tasks)
     task = settings.task or source.task or (tasks[0] if len(tasks) == 1 else None)
     if task is None:
         raise SurgemeError(f"{source.path}: which task is it? pass --task, one of {', '.join(tasks)}")
-    if task not in content["tasks"]:
+    if task not in content.tasks:
         raise SurgemeError(f"{folder}: no models of task {task} (it has {', '.join(tasks)})")
-    entry = content["tasks"][task]
+    entry = content.tasks[task]
     if settings.held_out is None:
-        fold = entry["folds"].get(EVERY_TRIAL, {}).get("", {})
+        fold = entry.folds.get(EVERY_TRIAL, {}).get("")
         description = f"causal MS-TCN trained on every {task} trial of the store"
     else:
-        folds = entry["folds"].get(settings.held_out, {})
-        name = next((n for n, f in folds.items() if source.trial in f["test_trials"]), None)
+        folds = entry.folds.get(settings.held_out, {})
+        name = next((n for n, f in folds.items() if source.trial in f.test_trials), None)
         if name is None:
             raise SurgemeError(
                 f"{folder}: trial {source.trial} is in no {settings.held_out.upper()} fold of the models "
@@ -90,22 +74,21 @@ def choose(content: dict, source: Source, settings: RecogniseSettings, folder: P
             )
         fold = folds[name]
         description = f"causal MS-TCN of {settings.held_out.upper()} fold {name} (never saw {source.trial})"
-    if "causal" not in fold:
+    if fold is None or "causal" not in fold.models:
         raise SurgemeError(f"{folder}: no causal model there; run surgeme segment with --models causal")
-    return Chosen(task, list(entry["classes"]), fold["causal"], description)
+    return Chosen(task, list(entry.classes), fold.models["causal"], description)
 
 
-def _encoder(run: Path, content: dict) -> tuple[torch.nn.Module, TrainSettings, Compute]:
+def _encoder(run: Path, content: ModelsFile) -> tuple[torch.nn.Module, TrainSettings, Compute]:
     """The run's frozen model, its settings and how it computes, checked to be the table's encoder."""
     from surgeme.learners.embed import weights_identity
     from surgeme.learners.encoder import load_encoder, read_run
 
-    untrained = bool(content["encoder"].get("untrained"))
+    untrained = content.encoder.untrained
     trained, state = read_run(run, untrained)
-    if weights_identity(run, trained, untrained) != content["encoder"].get("weights"):
-        learned_from = content["encoder"].get("run")
+    if weights_identity(run, trained, untrained) != content.encoder.weights:
         raise SurgemeError(
-            f"{run}: not the encoder whose embeddings the models learned from ({learned_from})"
+            f"{run}: not the encoder whose embeddings the models learned from ({content.encoder.run})"
         )
     if tuple(trained.cameras) != ("left",):
         raise SurgemeError(
@@ -115,8 +98,8 @@ def _encoder(run: Path, content: dict) -> tuple[torch.nn.Module, TrainSettings, 
     return model, trained, compute
 
 
-def _check_flow(content: dict, source: Source, folder: Path) -> dict:
-    flow = content["flow"]
+def _check_flow(content: ModelsFile, source: Source, folder: Path) -> dict:
+    flow = content.flow
     if flow is None:
         raise SurgemeError(f"{folder}: the models' store mixes flow settings; recognise needs one")
     if source.flow is not None and json.dumps(source.flow, sort_keys=True) != json.dumps(
@@ -135,11 +118,11 @@ def build(
     """The recogniser for ``source``, and what it runs (for the output's metadata)."""
     settings.check()
     run, folder = Path(run), Path(folder)
-    content = load_models(folder)
-    hop = content["hop"] if settings.hop is None else settings.hop
-    if hop != content["hop"]:
+    content = read_models(folder)
+    hop = content.hop if settings.hop is None else settings.hop
+    if hop != content.hop:
         raise SurgemeError(
-            f"--hop {hop}: the models step once every {content['hop']} frames (the hop they were trained at)"
+            f"--hop {hop}: the models step once every {content.hop} frames (the hop they were trained at)"
         )
     chosen = choose(content, source, settings, folder)
     flow = _check_flow(content, source, folder)
@@ -147,8 +130,8 @@ def build(
     width, height = trained.size
     if width > flow["width"] or height > flow["height"]:
         raise SurgemeError(f"{run}: the encoder reads {width}x{height}, more than the flow's size")
-    streaming = tcn.Streaming(tcn.build(chosen.model["config"], chosen.model["state"]))
-    mean, std = chosen.model["mean"].numpy(), chosen.model["std"].numpy()
+    streaming = tcn.Streaming(tcn.build(chosen.model.config, chosen.model.state))
+    mean, std = chosen.model.mean.numpy(), chosen.model.std.numpy()
     recogniser = Recogniser(
         flow=flow_function(flow["algorithm"], flow["params"]),
         size=(flow["width"], flow["height"]),

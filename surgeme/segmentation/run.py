@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import dataclasses
 import datetime as dt
-import io
 import json
 import logging
 import time
@@ -31,7 +30,7 @@ import torch
 import surgeme
 from surgeme.console import progress as show_progress
 from surgeme.errors import SurgemeError
-from surgeme.files import atomic_path, check_writable, write_atomic, write_results
+from surgeme.files import atomic_path, check_writable, write_results
 from surgeme.locks import WriterLock
 from surgeme.pictures import label_order
 from surgeme.protocols import Split, Unsupported, group_splits, mean_std
@@ -46,6 +45,15 @@ from surgeme.segmentation.features import (
     to_frames,
 )
 from surgeme.segmentation.metrics import score_fold, score_trial
+from surgeme.segmentation.models_file import (
+    EVERY_TRIAL,
+    MODELS_FILE,
+    FoldModels,
+    ModelsFile,
+    TaskModels,
+    TemporalModel,
+    write_models,
+)
 from surgeme.segmentation.recording import write_trial
 from surgeme.segmentation.settings import SegmentSettings
 from surgeme.segmentation.timeline import timeline_figure
@@ -55,10 +63,6 @@ from surgeme.store.store import Store
 from surgeme.vocabulary import UNLABELLED
 
 PREDICTIONS_FILE = "predictions.parquet"
-MODELS_FILE = "models.pt"
-MODELS_FORMAT = 1
-EVERY_TRIAL = "all"
-"""The protocol name of the models trained on every trial (the ones to run on new recordings)."""
 
 METHOD: dict[str, str] = {
     "offline_frames": "class probabilities interpolated linearly between window centres",
@@ -134,12 +138,9 @@ def fit_job(
         seed=settings.seed,
     )
     return {
-        "model": {
-            "config": model.config,
-            "state": model.state_dict(),
-            "mean": torch.from_numpy(mean),
-            "std": torch.from_numpy(std),
-        },
+        "model": TemporalModel(
+            model.config, model.state_dict(), torch.from_numpy(mean), torch.from_numpy(std)
+        ),
         "probabilities": [tcn.predict(model, (x - mean) / std) for x in test],
         "seconds": time.perf_counter() - started,
     }
@@ -478,31 +479,25 @@ def _save_models(
         flow = flow_settings(
             str(row["flow_algorithm"]), json.loads(row["flow_params"]), int(row["width"]), int(row["height"])
         )
-    content: dict = {
-        "format": MODELS_FORMAT,
-        "hop": settings.hop,
-        "settings": settings.to_json(),
-        "table": str(table),
-        "encoder": info.to_metadata(),
-        "store": {"root": str(store.root), "identity": store.identity()},
-        "flow": flow,
-        "tasks": {},
-    }
+    models: dict[str, TaskModels] = {}
     for job, result in chosen:
-        entry = content["tasks"].setdefault(job.task, {"classes": classes[job.task], "folds": {}})
-        trials = tasks[job.task]
-        fold = (
-            entry["folds"]
-            .setdefault(job.protocol, {})
-            .setdefault(job.fold, {"test_trials": [trials[i].trial for i in job.test]})
-        )
-        fold[job.model] = result["model"]
-    buffer = io.BytesIO()
-    torch.save(content, buffer)
-    write_atomic(out / MODELS_FILE, buffer.getvalue())
+        entry = models.setdefault(job.task, TaskModels(tuple(classes[job.task]), {}))
+        test_trials = tuple(tasks[job.task][i].trial for i in job.test)
+        fold = entry.folds.setdefault(job.protocol, {}).setdefault(job.fold, FoldModels(test_trials, {}))
+        fold.models[job.model] = result["model"]
+    content = ModelsFile(
+        hop=settings.hop,
+        encoder=info,
+        flow=flow,
+        tasks=models,
+        settings=settings.to_json(),
+        table=str(table),
+        store={"root": str(store.root), "identity": store.identity()},
+    )
+    write_models(out / MODELS_FILE, content)
     return {
         "file": MODELS_FILE,
         "features": "embeddings",
         "flow": flow,
-        "every_trial": [t for t, e in content["tasks"].items() if EVERY_TRIAL in e["folds"]],
+        "every_trial": [t for t, e in models.items() if EVERY_TRIAL in e.folds],
     }

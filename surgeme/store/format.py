@@ -1,5 +1,6 @@
 """The store's format, shared by its writer (ingest) and every reader: file names, topics, message
-schemas, the ``trial`` metadata record (``TrialInfo``), the tables' columns and the window definition.
+schemas, the ``trial`` metadata record (``TrialInfo``), the store's description (``StoreInfo``, its
+``info.json``), the tables' columns and the window definition.
 
 A store is ``STORE/<Task>/<Task>_<U><NNN>.mcap`` (one file per trial), ``index.parquet`` (one row per
 trial), ``segments.parquet`` (one row per gesture segment), ``stats.parquet`` (kinematics statistics per
@@ -18,12 +19,14 @@ from __future__ import annotations
 import dataclasses
 import json
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pyarrow as pa
 from google.protobuf import descriptor_pb2, descriptor_pool, message_factory, timestamp_pb2
 
+from surgeme.errors import SurgemeError
 from surgeme.vocabulary import GESTURES, MANIPULATOR_FIELDS, MANIPULATORS
 
 STORE_FORMAT = 2
@@ -90,6 +93,10 @@ DEFAULT_HOP = 5
 """Frames between the sliding windows of an embeddings table (``surgeme embed --policy sliding``): the
 rate at which ``segment`` and ``recognise`` step (6 steps a second at 30 fps, several per gesture), which
 read it from the table. The learner's training windows have a hop of their own (``TrainSettings.hop``)."""
+WINDOW_DEFINITION = (
+    "a window starting at frame s holds the flow fields and kinematics rows of frames s, s+2, ..., s+48; it "
+    "never crosses the end of a trial"
+)
 LABEL_COLUMNS: tuple[str, ...] = ("task", "trial", "surgeon", "skill", "gesture", "start_frame")
 """What identifies and labels a window; the embeddings table carries the same columns."""
 FOLD_COLUMNS: tuple[str, ...] = ("fold_louo", "fold_loso")
@@ -278,6 +285,102 @@ class TrialInfo:
                 raise ValueError(f"trial metadata has no {f.name!r}")
             values[f.name] = data[f.name] if f.type == "str" else json.loads(data[f.name])
         return cls(**values)
+
+
+@dataclass(frozen=True)
+class StoreCounts:
+    """How many trials, frames and gesture segments the store holds."""
+
+    trials: int = 0
+    frames: int = 0
+    segments: int = 0
+
+
+@dataclass(frozen=True)
+class StoreWindow:
+    """The window definition the store was written for."""
+
+    frames: int = WINDOW_FRAMES
+    stride: int = STRIDE
+    fields: int = N_FIELDS
+    policies: tuple[str, ...] = POLICIES
+    definition: str = WINDOW_DEFINITION
+
+
+def _flow_quantisation() -> dict[str, Any]:
+    return {
+        "dtype": "uint16",
+        "layout": FLOW_LAYOUT,
+        "scale": FLOW_SCALE,
+        "offset": FLOW_OFFSET,
+        "dequantise": "flow_px = (value - offset) / scale",
+    }
+
+
+def _file_names() -> dict[str, str]:
+    return {
+        "index": INDEX_FILE,
+        "segments": SEGMENTS_FILE,
+        "stats": STATS_FILE,
+        "trials": "<Task>/<Task>_<U><NNN>.mcap",
+    }
+
+
+def _known(cls: type, data: dict[str, Any]) -> dict[str, Any]:
+    """The items of ``data`` that are fields of the dataclass ``cls`` (keys it does not know left out)."""
+    names = {f.name for f in dataclasses.fields(cls)}
+    return {k: v for k, v in data.items() if k in names}
+
+
+@dataclass(frozen=True)
+class StoreInfo:
+    """What a store is, as its ``info.json`` says: for people (``surgeme inspect STORE``) and for readers,
+    which refuse a store of another format. Every field but the version may be missing in an older file."""
+
+    format_version: int = STORE_FORMAT
+    """The store's format (``STORE_FORMAT`` when written), which is also this record's version."""
+    surgeme_version: str | None = None
+    written: str | None = None
+    """When ingest last rebuilt the tables (ISO 8601, UTC)."""
+    tasks: dict[str, int] = dataclasses.field(default_factory=dict)
+    """Trials per task."""
+    fps: tuple[float, ...] = ()
+    counts: StoreCounts = StoreCounts()
+    topics: dict[str, str] = dataclasses.field(default_factory=dict)
+    """Every topic of the trial files -> its schema."""
+    settings: tuple[dict[str, Any], ...] = ()
+    """The distinct trial ``settings``, most common first, each with ``trials``: how many trials have it."""
+    flow_quantisation: dict[str, Any] = dataclasses.field(default_factory=_flow_quantisation)
+    window: StoreWindow = StoreWindow()
+    files: dict[str, str] = dataclasses.field(default_factory=_file_names)
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: Any, path: Path | str) -> StoreInfo:
+        """The record of ``path``'s content; a file without ``format_version`` is version 1. Keys this
+        version does not know are left out."""
+        if not isinstance(data, dict):
+            raise SurgemeError(f"{path}: unreadable store description (not a JSON object)")
+        version = data.get("format_version", 1)
+        if not isinstance(version, int) or version > STORE_FORMAT:
+            raise SurgemeError(
+                f"{path}: a store of format {version}, newer than this surgeme reads ({STORE_FORMAT}); "
+                "upgrade surgeme"
+            )
+        values = _known(cls, data)
+        values["format_version"] = version
+        try:
+            values["counts"] = StoreCounts(**_known(StoreCounts, values.get("counts", {})))
+            window = _known(StoreWindow, values.get("window", {}))
+            window["policies"] = tuple(window.get("policies", POLICIES))
+            values["window"] = StoreWindow(**window)
+            for name in ("fps", "settings"):
+                values[name] = tuple(values.get(name, ()))
+            return cls(**values)
+        except (TypeError, AttributeError) as error:
+            raise SurgemeError(f"{path}: unreadable store description ({error})") from None
 
 
 INDEX_SCHEMA = pa.schema(

@@ -25,6 +25,7 @@ from surgeme.store.format import (
     INFO_FILE,
     SEGMENTS_FILE,
     STORE_FORMAT,
+    StoreInfo,
     flow_topic,
     image_topic,
 )
@@ -166,8 +167,8 @@ class Store:
         yield from iter_quantised_flow(self.existing(trial), camera, start, stop)
 
 
-def read_info(root: Path | str) -> dict:
-    """``STORE/info.json``, checked to be a format this surgeme reads."""
+def read_info(root: Path | str) -> StoreInfo:
+    """``STORE/info.json``'s record, checked to be of the format this surgeme reads."""
     root = Path(root)
     path = root / INFO_FILE
     if not (root / INDEX_FILE).is_file():
@@ -177,13 +178,12 @@ def read_info(root: Path | str) -> dict:
             f"{root}: no {INFO_FILE}: written by an older surgeme; run surgeme ingest to update it"
         )
     try:
-        info = json.loads(path.read_text())
-        version = int(info["format_version"])
-    except (OSError, ValueError, KeyError, TypeError) as error:
+        info = StoreInfo.from_dict(json.loads(path.read_text()), path)
+    except (OSError, ValueError) as error:
         raise SurgemeError(f"{path}: unreadable store description ({error})") from None
-    if version != STORE_FORMAT:
+    if info.format_version != STORE_FORMAT:
         raise SurgemeError(
-            f"{root}: store format {version}, this surgeme reads format {STORE_FORMAT}; "
+            f"{root}: store format {info.format_version}, this surgeme reads format {STORE_FORMAT}; "
             "run surgeme ingest to rewrite it"
         )
     return info
@@ -209,18 +209,15 @@ def open_store(path: Path | str) -> Store:
 def describe_store(root: Path | str) -> str:
     """A human summary of a store: its info.json, in lines."""
     info = read_info(root)
-    lines = [f"store:     {root} (format {info['format_version']}, surgeme {info['surgeme_version']})"]
-    counts = info["counts"]
-    lines.append(f"trials:    {counts['trials']} ({', '.join(f'{t} {n}' for t, n in info['tasks'].items())})")
-    lines.append(f"frames:    {counts['frames']} at {', '.join(f'{f:g}' for f in info['fps'])} fps")
-    lines.append(f"segments:  {counts['segments']}")
+    counts, window = info.counts, info.window
+    lines = [f"store:     {root} (format {info.format_version}, surgeme {info.surgeme_version})"]
+    lines.append(f"trials:    {counts.trials} ({', '.join(f'{t} {n}' for t, n in info.tasks.items())})")
+    lines.append(f"frames:    {counts.frames} at {', '.join(f'{f:g}' for f in info.fps)} fps")
+    lines.append(f"segments:  {counts.segments}")
     lines.append("topics:")
-    lines += [f"  {topic}  {schema}" for topic, schema in info["topics"].items()]
-    for settings in info["settings"]:
-        lines.append(f"settings of {settings['trials']} trial(s):")
+    lines += [f"  {topic}  {schema}" for topic, schema in info.topics.items()]
+    for settings in info.settings:
+        lines.append(f"settings of {settings.get('trials')} trial(s):")
         lines += [f"  {key}: {json.dumps(value)}" for key, value in settings.items() if key != "trials"]
-    window = info["window"]
-    lines.append(
-        f"window:    {window['frames']} frames, every {window['stride']}nd ({window['fields']} fields)"
-    )
+    lines.append(f"window:    {window.frames} frames, every {window.stride}nd ({window.fields} fields)")
     return "\n".join(lines)

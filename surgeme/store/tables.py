@@ -22,21 +22,15 @@ import pyarrow.parquet as pq
 import surgeme
 from surgeme.files import atomic_path, write_atomic
 from surgeme.store.format import (
-    FLOW_LAYOUT,
-    FLOW_OFFSET,
-    FLOW_SCALE,
     INDEX_FILE,
     INDEX_SCHEMA,
     INFO_FILE,
-    N_FIELDS,
-    POLICIES,
     SEGMENTS_FILE,
     SEGMENTS_SCHEMA,
     STATS_FILE,
     STATS_SCHEMA,
-    STORE_FORMAT,
-    STRIDE,
-    WINDOW_FRAMES,
+    StoreCounts,
+    StoreInfo,
     TrialInfo,
 )
 from surgeme.store.mcap_reader import read_trial_summary
@@ -65,8 +59,8 @@ def _stats_rows(task: str, trial: str, counts: np.ndarray, stats: dict[str, np.n
     ]
 
 
-def build_tables(store: Path) -> tuple[dict[str, pa.Table], dict[str, Any], list[str]]:
-    """({file name: table}, info.json's content, problems): one problem line per unreadable file."""
+def build_tables(store: Path) -> tuple[dict[str, pa.Table], StoreInfo, list[str]]:
+    """({file name: table}, info.json's record, problems): one problem line per unreadable file."""
     infos: list[tuple[str, TrialInfo, dict[str, str]]] = []
     problems = []
     for path in store_files(store):
@@ -108,48 +102,27 @@ def build_tables(store: Path) -> tuple[dict[str, pa.Table], dict[str, Any], list
     return tables, describe(infos), problems
 
 
-def describe(infos: list[tuple[str, TrialInfo, dict[str, str]]]) -> dict[str, Any]:
-    """``info.json``: what the store is, for people and for readers that must refuse another format."""
+def describe(infos: list[tuple[str, TrialInfo, dict[str, str]]]) -> StoreInfo:
+    """``info.json``'s record: what the store is, for people and for readers that must refuse another
+    format (its format, flow quantisation, window and file names are this surgeme's own)."""
     topics: dict[str, str] = {}
     for _, _, found in infos:
         topics.update(found)
     settings = Counter(json.dumps(info.settings, sort_keys=True) for _, info, _ in infos)
     tasks = Counter(info.task for _, info, _ in infos)
-    return {
-        "format_version": STORE_FORMAT,
-        "surgeme_version": surgeme.__version__,
-        "written": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
-        "tasks": dict(sorted(tasks.items())),
-        "fps": sorted({info.fps for _, info, _ in infos}),
-        "counts": {
-            "trials": len(infos),
-            "frames": sum(info.n_frames for _, info, _ in infos),
-            "segments": sum(len(info.segments) for _, info, _ in infos),
-        },
-        "topics": dict(sorted(topics.items())),
-        "settings": [{"trials": n, **json.loads(text)} for text, n in settings.most_common()],
-        "flow_quantisation": {
-            "dtype": "uint16",
-            "layout": FLOW_LAYOUT,
-            "scale": FLOW_SCALE,
-            "offset": FLOW_OFFSET,
-            "dequantise": "flow_px = (value - offset) / scale",
-        },
-        "window": {
-            "frames": WINDOW_FRAMES,
-            "stride": STRIDE,
-            "fields": N_FIELDS,
-            "policies": list(POLICIES),
-            "definition": "a window starting at frame s holds the flow fields and kinematics rows of frames "
-            "s, s+2, ..., s+48; it never crosses the end of a trial",
-        },
-        "files": {
-            "index": INDEX_FILE,
-            "segments": SEGMENTS_FILE,
-            "stats": STATS_FILE,
-            "trials": "<Task>/<Task>_<U><NNN>.mcap",
-        },
-    }
+    return StoreInfo(
+        surgeme_version=surgeme.__version__,
+        written=dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
+        tasks=dict(sorted(tasks.items())),
+        fps=tuple(sorted({info.fps for _, info, _ in infos})),
+        counts=StoreCounts(
+            trials=len(infos),
+            frames=sum(info.n_frames for _, info, _ in infos),
+            segments=sum(len(info.segments) for _, info, _ in infos),
+        ),
+        topics=dict(sorted(topics.items())),
+        settings=tuple({"trials": n, **json.loads(text)} for text, n in settings.most_common()),
+    )
 
 
 def write_tables(store: Path) -> tuple[int, int, list[str]]:
@@ -158,5 +131,5 @@ def write_tables(store: Path) -> tuple[int, int, list[str]]:
     for name, table in tables.items():
         with atomic_path(store / name, durable=True) as temporary:
             pq.write_table(table, temporary)
-    write_atomic(store / INFO_FILE, json.dumps(info, indent=1) + "\n", durable=True)
+    write_atomic(store / INFO_FILE, json.dumps(info.to_dict(), indent=1) + "\n", durable=True)
     return tables[INDEX_FILE].num_rows, tables[SEGMENTS_FILE].num_rows, problems
