@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import argparse
+from collections.abc import Iterable
+from typing import Any
 
 from surgeme.errors import SurgemeError
 from surgeme.numbers import ascii_digits
@@ -37,18 +39,75 @@ def comma_list(text: str) -> list[str]:
     return [part.strip() for part in text.split(",") if part.strip()]
 
 
-def task_list(values: list[str] | None) -> tuple[str, ...] | None:
-    """``--tasks`` given comma- or space-separated (``nargs="+"``), without repeats; None when absent."""
-    if not values:
-        return None
-    return tuple(dict.fromkeys(task for value in values for task in comma_list(value)))
+SPACED_REMOVED = "0.5.0"
+"""``--tasks A B`` (space separated, as 0.3.0 took it) still works, with a warning, until this version."""
 
 
-def add_tasks(parser: argparse.ArgumentParser, what: str) -> None:
-    """``--tasks``: comma or space separated; absent means every task the input has."""
-    parser.add_argument(
-        "--tasks",
-        nargs="+",
-        metavar="TASK",
-        help=f"tasks {what}, comma or space separated, of {', '.join(TASKS)} (default: all)",
-    )
+class CommaLists(argparse.Action):
+    """A list flag: comma-separated values, and the flag may be repeated (``--tasks A,B --tasks C`` is
+    A, B, C); the first value given replaces the default. ``type`` parses one word into a list.
+
+    ``spaced``: the words that may also follow the flag's value space separated (``--tasks Suturing
+    Knot_Tying``, as 0.3.0 took it; deprecated). Only these words are taken, so that the positional
+    arguments after the flag are never taken for its values: ``join_spaced`` joins them with commas.
+    """
+
+    def __init__(self, option_strings: list[str], dest: str, spaced: Iterable[str] = (), **kwargs: Any):
+        super().__init__(option_strings, dest, **kwargs)
+        self.spaced = frozenset(spaced)
+
+    def __call__(
+        self,
+        parser: argparse.ArgumentParser,
+        namespace: argparse.Namespace,
+        values: Any,
+        option_string: str | None = None,
+    ) -> None:
+        earlier = getattr(namespace, self.dest, None)
+        kept = [] if earlier is None or earlier is self.default else list(earlier)
+        if self.nargs is not None:  # several words, each parsed into a list
+            values = [value for word in values for value in word]
+        setattr(namespace, self.dest, [*kept, *values])
+
+
+def join_spaced(parser: argparse.ArgumentParser, argv: list[str]) -> tuple[list[str], list[str]]:
+    """``argv`` with each ``--tasks A B`` written ``--tasks A,B``, and a deprecation warning for each.
+
+    Only the words that the ``CommaLists`` flag lists as ``spaced`` are joined, nothing after ``--``.
+    """
+    flags = {
+        option: action
+        for action in parser._actions
+        if isinstance(action, CommaLists) and action.spaced
+        for option in action.option_strings
+    }
+    out: list[str] = []
+    warnings: list[str] = []
+    i = 0
+    while i < len(argv):
+        word = argv[i]
+        if word == "--":
+            out += argv[i:]
+            break
+        out.append(word)
+        i += 1
+        action = flags.get(word)
+        if action is None or i == len(argv) or argv[i].startswith("-"):
+            continue
+        values = [argv[i]]
+        i += 1
+        while i < len(argv) and argv[i] in action.spaced:
+            values.append(argv[i])
+            i += 1
+        out.append(",".join(values))
+        if len(values) > 1:
+            warnings.append(
+                f"{word} {' '.join(values)}: space-separated values are deprecated and stop working in "
+                f"{SPACED_REMOVED}: write {word} {','.join(values)}"
+            )
+    return out, warnings
+
+
+def tasks_help(what: str) -> str:
+    """The help of a ``--tasks`` flag; ``what`` says what the tasks are for (``"to ingest"``)."""
+    return f"tasks {what}, comma-separated (or repeat the flag), of {', '.join(TASKS)} (default: all)"

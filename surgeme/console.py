@@ -3,15 +3,19 @@
 Every module logs through ``logging.getLogger(__name__)`` (under the ``surgeme`` logger); the command
 line calls ``configure`` once. Progress goes through ``progress``: a tqdm bar when stderr is a terminal;
 in a batch log (stderr redirected to a file, a cluster job) a plain line every ``LOG_EVERY_S`` seconds
-with the count, the rate and the time left, because a carriage-return bar is unreadable there; nothing
-when quiet. Log lines written while a bar is shown go above it (tqdm's logging redirect).
+with the time of day, the count, the rate and the time left, because a carriage-return bar is unreadable
+there; nothing when quiet. A step whose count does not move still gets its line every ``LOG_EVERY_S``
+seconds (a heartbeat thread per open progress, stopped when it closes), so that a log that stops growing
+means a stopped job. Log lines written while a bar is shown go above it (tqdm's logging redirect).
 """
 
 from __future__ import annotations
 
 import logging
 import sys
+import threading
 import time
+import weakref
 from collections.abc import Iterator
 from contextlib import contextmanager
 from types import TracebackType
@@ -19,9 +23,13 @@ from types import TracebackType
 LOGGER = "surgeme"
 LOG_EVERY_S = 10.0
 """Seconds between progress lines in a batch log."""
+HEARTBEAT = "surgeme-progress"
+"""The name of the threads that write a batch log's progress lines."""
 
 QUIET, NORMAL, VERBOSE = -1, 0, 1
-_state = {"verbosity": NORMAL, "progress": True}
+_state = {"verbosity": NORMAL, "progress": True, "command": ""}
+_open: weakref.WeakSet[Progress] = weakref.WeakSet()
+"""The progress counters not yet closed (``close_progress`` closes them)."""
 
 
 class _Formatter(logging.Formatter):
@@ -56,7 +64,7 @@ class _StderrHandler(logging.StreamHandler):
 def configure(command: str = "", verbosity: int = NORMAL, progress: bool = True) -> None:
     """Send the ``surgeme`` logger's messages to stderr: warnings only when quiet, debug when verbose;
     ``progress=False`` shows no progress, whatever the verbosity."""
-    _state["verbosity"], _state["progress"] = verbosity, progress
+    _state["verbosity"], _state["progress"], _state["command"] = verbosity, progress, command
     logger = logging.getLogger(LOGGER)
     for handler in list(logger.handlers):
         logger.removeHandler(handler)
@@ -84,19 +92,44 @@ class Progress:
         self.postfix = ""
         self._started = self._last = time.monotonic()
         self._bar = None
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._heartbeat: threading.Thread | None = None
         self._enabled = enabled and not quiet() and bool(_state["progress"])
         if self._enabled and _interactive():
             from tqdm import tqdm
 
             self._bar = tqdm(total=total, desc=desc, unit=unit, leave=False, file=sys.stderr)
+        elif self._enabled:
+            stop = self._stop
+            self._heartbeat = threading.Thread(
+                target=_heartbeat,
+                args=(weakref.ref(self, lambda _: stop.set()), stop),
+                name=HEARTBEAT,
+                daemon=True,
+            )
+            self._heartbeat.start()
+            _open.add(self)
 
     def update(self, n: int = 1) -> None:
         self.count += n
         if self._bar is not None:
             self._bar.update(n)
-        elif self._enabled and time.monotonic() - self._last >= LOG_EVERY_S:
-            self._last = time.monotonic()
-            logging.getLogger(LOGGER).info(self.line())
+        elif self._enabled:
+            self._log_if_due()
+
+    def _log_if_due(self) -> None:
+        """The line, when ``LOG_EVERY_S`` have passed since the last (from ``update`` or the heartbeat)."""
+        with self._lock:
+            now = time.monotonic()
+            if now - self._last < LOG_EVERY_S or self._stop.is_set():
+                return
+            self._last = now
+        logging.getLogger(LOGGER).info(f"{time.strftime('%Y-%m-%d %H:%M:%S')} {self.line()}")
+
+    def _due_in(self) -> float:
+        """Seconds until the next line is due."""
+        return max(self._last + LOG_EVERY_S - time.monotonic(), 0.01)
 
     def set_postfix(self, text: str) -> None:
         self.postfix = text
@@ -104,20 +137,27 @@ class Progress:
             self._bar.set_postfix_str(text, refresh=False)
 
     def line(self) -> str:
-        """``desc: 120/400 fields (35.2 fields/s, 8 s left)``."""
+        """``desc: 120/400 fields (35.2 fields/s, 8 s left)``; without ``desc`` where it is the command's
+        name, which the log line's prefix already gives (``surgeme synth: 3/10 trials ...``)."""
         elapsed = max(time.monotonic() - self._started, 1e-9)
         rate = self.count / elapsed
         done = f"{self.count}/{self.total}" if self.total is not None else f"{self.count}"
         left = ""
         if self.total is not None and rate > 0:
-            left = f", {_duration((self.total - self.count) / rate)} left"
+            left = f", {duration((self.total - self.count) / rate)} left"
         extra = f", {self.postfix}" if self.postfix else ""
-        return f"{self.desc}: {done} {self.unit} ({rate:.3g} {self.unit}/s{left}{extra})"
+        desc = "" if self.desc == _state["command"] else f"{self.desc}: "
+        return f"{desc}{done} {self.unit} ({rate:.3g} {self.unit}/s{left}{extra})"
 
     def close(self) -> None:
+        """Remove the bar, or stop the heartbeat (waiting for its thread to end)."""
         if self._bar is not None:
             self._bar.close()
             self._bar = None
+        self._stop.set()
+        if self._heartbeat is not None and self._heartbeat is not threading.current_thread():
+            self._heartbeat.join()
+        _open.discard(self)
 
     def __enter__(self) -> Progress:
         return self
@@ -126,6 +166,29 @@ class Progress:
         self, kind: type[BaseException] | None, value: BaseException | None, tb: TracebackType | None
     ) -> None:
         self.close()
+
+
+def _heartbeat(shown: weakref.ref[Progress], stop: threading.Event) -> None:
+    """A progress line whenever one is due, until ``stop`` is set (``close``, or the counter is gone)."""
+    while True:
+        counter = shown()
+        if counter is None:
+            return
+        wait = counter._due_in()
+        del counter  # hold no reference while waiting: a counter dropped unclosed is then collected
+        if stop.wait(wait):
+            return
+        counter = shown()
+        if counter is not None:
+            counter._log_if_due()
+        del counter
+
+
+def close_progress() -> None:
+    """Close every progress counter still open (what a command left open when it failed), so that no
+    heartbeat outlives it."""
+    for shown in list(_open):
+        shown.close()
 
 
 def progress(total: int | None, desc: str, unit: str = "it", *, enabled: bool = True) -> Progress:
@@ -153,7 +216,7 @@ def redirected() -> Iterator[None]:
         yield
 
 
-def _duration(seconds: float) -> str:
+def duration(seconds: float) -> str:
     seconds = round(seconds)
     if seconds < 120:
         return f"{seconds} s"

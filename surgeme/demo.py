@@ -22,7 +22,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from surgeme import console
-from surgeme.arguments import comma_list, size_type
+from surgeme.arguments import CommaLists, comma_list, size_type
 from surgeme.errors import SurgemeError
 from surgeme.evaluation import command as evaluate_command
 from surgeme.evaluation.settings import EvaluateSettings
@@ -63,10 +63,14 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "workdir", nargs="?", type=Path, default=Path("work/demo"), help="where the demo's files go"
     )
-    parser.add_argument("--tasks", type=comma_list, default=DEFAULTS["tasks"], help="comma-separated tasks")
-    parser.add_argument(
-        "--surgeons", type=comma_list, default=DEFAULTS["surgeons"], help="comma-separated surgeons"
-    )
+    for name in ("tasks", "surgeons"):
+        parser.add_argument(
+            f"--{name}",
+            action=CommaLists,
+            type=comma_list,
+            default=comma_list(DEFAULTS[name]),
+            help=f"{name}, comma-separated (or repeat the flag)",
+        )
     parser.add_argument("--trials", type=int, default=DEFAULTS["trials"], help="trials per surgeon")
     parser.add_argument(
         "--seconds",

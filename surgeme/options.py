@@ -9,7 +9,9 @@ A settings field is a flag when its ``dataclasses.field(metadata=...)`` has a ``
 setting is written once: its field. A field ``batch_size`` is the flag ``--batch-size`` (dest
 ``batch_size``); the field's type says how a word is parsed: ``int``; ``float``, refusing NaN and
 infinity as a usage error naming the flag; ``str``; a bool is a ``store_true`` flag; ``tuple[str, ...]``
-a comma list (``arguments.comma_list``); ``tuple[int, int]`` a size ``WxH`` (``arguments.size_type``);
+a comma list (``arguments.comma_list``) that may be repeated, its values joined without repeats
+(``--tasks Suturing,Knot_Tying``, ``--tasks Suturing --tasks Knot_Tying``: ``arguments.CommaLists``);
+``tuple[int, int]`` a size ``WxH`` (``arguments.size_type``);
 ``X | None`` an optional value whose absence (the default None) means None. A field holding a settings
 dataclass (synth's ``Knobs``) contributes the flags of its own fields. Fields without ``"help"`` are no
 flag (they keep their default). The defaults shown in ``--help`` are the field's defaults, written as
@@ -22,8 +24,8 @@ Metadata keys besides ``"help"`` (argparse's help: ``%`` is written ``%%``), whe
 ``choices``    the words the flag takes: a sequence (the value is the word) or a mapping of each word to
                its value (``--cameras left|both``, ``--quirks auto|on|off``)
 ``none``       the word that stands for None in an optional field, shown as its default (``--size store``)
-``nargs``      ``"+"``: the words of a ``tuple[str, ...]`` field, each a comma list, in order without
-               repeats, None when absent (``--tasks``; ``tasks_flag`` makes the whole metadata)
+``spaced``     the words that may also follow a ``tuple[str, ...]`` field's value space separated, as
+               0.3.0 took ``--tasks A B`` (deprecated; ``tasks_flag`` makes the whole metadata)
 ``metavar``    argparse's
 ``negatable``  True: a bool field is ``--x/--no-x`` instead of a ``store_true`` flag
 
@@ -42,19 +44,15 @@ import typing
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from typing import Any
 
-from surgeme.arguments import comma_list, format_size, size_type, task_list
+from surgeme.arguments import CommaLists, comma_list, format_size, size_type, tasks_help
 from surgeme.vocabulary import TASKS
 
-KEYS = frozenset({"help", "flag", "parse", "choices", "none", "nargs", "metavar", "negatable"})
+KEYS = frozenset({"help", "flag", "parse", "choices", "none", "spaced", "metavar", "negatable"})
 
 
 def tasks_flag(what: str) -> dict[str, Any]:
-    """The metadata of a ``tasks`` field: ``--tasks`` comma or space separated; absent: every task."""
-    return {
-        "help": f"tasks {what}, comma or space separated, of {', '.join(TASKS)} (default: all)",
-        "nargs": "+",
-        "metavar": "TASK",
-    }
+    """The metadata of a ``tasks`` field: ``--tasks`` comma-separated, repeatable; absent: every task."""
+    return {"help": tasks_help(what), "spaced": TASKS, "metavar": "TASKS"}
 
 
 def finite_float(text: str) -> float:
@@ -98,19 +96,17 @@ class _Flag:
         if default is None:
             return self.metadata.get("none")
         if self.kind == "names":
-            return list(default) if "nargs" in self.metadata else ",".join(default)
+            return ",".join(default)
         if self.kind == "size":
             return format_size(default)
         return default
 
     def value(self, parsed: Any) -> Any:
         """The field's value from what argparse made of the flag."""
-        if "nargs" in self.metadata:
-            return task_list(parsed)
         if isinstance(self.choices, Mapping):
             return self.choices[parsed]
         if self.kind == "names" and parsed is not None:
-            return tuple(parsed)
+            return tuple(dict.fromkeys(parsed))
         return parsed
 
 
@@ -169,9 +165,10 @@ def _add(parser: argparse.ArgumentParser, flag: _Flag, default: Any) -> None:
             raise TypeError(f"{flag.flag}: a store_true flag must default to False (say negatable)")
         parser.add_argument(flag.flag, action="store_true", **common)
         return
-    for key in ("nargs", "metavar"):
-        if key in metadata:
-            common[key] = metadata[key]
+    if "metavar" in metadata:
+        common["metavar"] = metadata["metavar"]
+    if flag.kind == "names":
+        common.update(action=CommaLists, spaced=metadata.get("spaced", ()))
     choices = flag.choices
     if choices is not None:
         common["choices"] = list(choices)
@@ -227,14 +224,14 @@ def _kind(base: Any, metadata: Mapping[str, Any], where: str) -> tuple[str, Call
     parse = metadata.get("parse")
     if isinstance(metadata.get("choices"), Mapping):
         return "value", parse  # the words themselves: settings_from_args looks their values up
-    if "nargs" in metadata and typing.get_args(base) != (str, ...):
-        raise TypeError(f"{where}: nargs only for a tuple[str, ...] field")
+    if "spaced" in metadata and typing.get_args(base) != (str, ...):
+        raise TypeError(f"{where}: spaced only for a tuple[str, ...] field")
     if base is bool:
         return "bool", None
     if typing.get_origin(base) is tuple:
         arguments = typing.get_args(base)
         if arguments == (str, ...):
-            return "names", parse or (str if "nargs" in metadata else comma_list)
+            return "names", parse or comma_list
         if arguments == (int, int):
             return "size", parse or size_type
     if parse is not None:

@@ -1,4 +1,4 @@
-"""The Foxglove layout ``foxglove/surgeme.json`` checked against store files that ingest wrote.
+"""The Foxglove layout ``surgeme/layouts/surgeme.json`` checked against store files that ingest wrote.
 
 A layout names topics, message paths and coordinate frames as plain strings, and Foxglove shows an empty
 panel, not an error, when one of them is wrong. So every name in the layout is checked here against a real
@@ -36,7 +36,7 @@ from surgeme.store.format import (
 from surgeme.store.mcap_reader import iter_quantised_flow
 
 ROOT = Path(__file__).parent.parent
-LAYOUT = ROOT / "foxglove" / "surgeme.json"
+LAYOUT = ROOT / "surgeme" / "layouts" / "surgeme.json"
 PANEL_TYPES = {"Image", "3D", "Plot", "StateTransitions"}
 TITLE_KEYS = ("foxglovePanelTitle", "lichtblickPanelTitle")
 """Foxglove and Lichtblick each read the custom panel title from their own config key."""

@@ -63,7 +63,7 @@ def test_flags_types_and_defaults_come_from_the_fields() -> None:
     argv = (
         "--batch-size 4 --rate 0.25 --mode slow --verbose --no-colour --size 64x48 --limit 3 --shape Native"
     )
-    argv += " --switch off --rounds 9 --tasks Suturing,Knot_Tying Suturing --depth 2"
+    argv += " --switch off --rounds 9 --tasks Suturing,Knot_Tying --tasks Suturing --depth 2"
     args = parser.parse_args([*argv.split(), "--names", "x, y"])
     assert settings_from_args(Example, args) == Example(
         batch_size=4,
@@ -96,7 +96,7 @@ def test_help_shows_each_field_help_and_its_default_as_the_flag_takes_it() -> No
         "--shape SHAPE WxH or native (default: native)",
         "--switch {auto,on,off} on, off or auto (default: auto)",
         "--rounds ROUNDS rounds (default: 3)",
-        "--tasks TASK [TASK ...] tasks to use, comma or space separated",
+        "--tasks TASKS tasks to use, comma-separated (or repeat the flag)",
         "--depth DEPTH how deep (default: 1.5)",
     ]:
         assert expected in text, expected
@@ -189,7 +189,7 @@ def test_the_commands_special_flags_parse_as_before() -> None:
     train = parser.parse_args(["train", "s", "r", "--size", "store", "--val-surgeons", "none"])
     assert settings_from_args(TrainSettings, train).val_surgeons == ()
     train = parser.parse_args(
-        ["train", "s", "r", "--tasks", "Suturing", "Knot_Tying,Suturing", "--cameras", "both"]
+        ["train", "s", "r", "--tasks", "Suturing", "--tasks", "Knot_Tying,Suturing", "--cameras", "both"]
     )
     settings = settings_from_args(TrainSettings, train)
     assert settings.tasks == ("Suturing", "Knot_Tying") and settings.cameras == ("left", "right")

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from surgeme.arguments import CommaLists, comma_list
 from surgeme.evaluation.settings import EvaluateSettings
 from surgeme.options import add_flags, settings_from_args
 
@@ -29,11 +30,12 @@ def configure(parser: argparse.ArgumentParser) -> None:
     add_flags(parser, EvaluateSettings, only=("umap", "seed", "trees", "n_splits", "jobs"))
     parser.add_argument(
         "--segmentation",
-        type=Path,
+        action=CommaLists,
+        type=comma_list,
         nargs="+",
         default=[],
         metavar="SEGMENT_OUT",
-        help="surgeme segment output folders to show in the report",
+        help="surgeme segment output folders to show in the report, comma-separated (or repeat the flag)",
     )
     add_flags(parser, EvaluateSettings, only=("allow_mixed_stores",))
 
@@ -48,7 +50,7 @@ def run(args: argparse.Namespace) -> int:
         settings,
         store=args.store,
         run=args.run,
-        segmentation=args.segmentation,
+        segmentation=[Path(folder) for folder in args.segmentation],
         progress=not args.quiet,
     )
     print(summary(results, args.out))

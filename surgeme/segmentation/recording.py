@@ -1,8 +1,9 @@
 """Predictions as an MCAP file to open in Foxglove beside the trial's store file.
 
 Messages are logged at the store's times (``frame / fps``), so the two files play together: the layout
-``foxglove/surgeme.json`` shows ``/gesture/predicted.gesture`` under ``/gesture.gesture`` in its State
-Transitions panel. ``/gesture/predicted`` carries ``surgeme.Gesture`` messages, the annotations' own
+``surgeme/layouts/surgeme.json`` (written for a store by ``surgeme inspect --layout``) shows
+``/gesture/predicted.gesture`` under ``/gesture.gesture`` in its State Transitions panel.
+``/gesture/predicted`` carries ``surgeme.Gesture`` messages, the annotations' own
 message (gesture, description, and the bounds of the predicted run it belongs to);
 ``/gesture/predicted/probabilities`` the class probabilities (``surgeme.GestureProbabilities``, one
 named value per gesture, plottable as e.g. ``/gesture/predicted/probabilities.G3``).
