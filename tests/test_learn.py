@@ -17,7 +17,7 @@ import torch
 
 from surgeme.cli import main
 from surgeme.learners.augment import random_views, warp
-from surgeme.learners.checkpoint import load_checkpoint
+from surgeme.learners.checkpoint import read_checkpoint
 from surgeme.learners.embed import embed
 from surgeme.learners.inputs import encoder_input, resize_flow
 from surgeme.learners.model import FlowToKinematics
@@ -113,7 +113,7 @@ def test_the_default_recipe_runs_an_epoch_at_the_stores_size(tiny_store, tmp_pat
 
 
 def _weights(run: Path) -> dict[str, torch.Tensor]:
-    return load_checkpoint(run / CHECKPOINT)["model"]
+    return read_checkpoint(run / CHECKPOINT).model
 
 
 @pytest.mark.parametrize("views", [0.0, 1.0])
@@ -127,8 +127,8 @@ def test_a_killed_run_resumes_to_the_same_weights(tiny_store, tmp_path, views):
     assert steps_per_epoch >= 2
     with pytest.raises(StepLimitReached):
         train(tiny_store, tmp_path / "killed", settings, progress=False, stop_after_steps=steps_per_epoch + 1)
-    state = load_checkpoint(tmp_path / "killed" / CHECKPOINT)
-    assert state["epoch"] == 1 and state["step"] > 0  # killed part-way through the second epoch
+    state = read_checkpoint(tmp_path / "killed" / CHECKPOINT)
+    assert state.epoch == 1 and state.step > 0  # killed part-way through the second epoch
     resumed = train(tiny_store, tmp_path / "killed", settings, resume=True, progress=False)
     ours, theirs = _weights(tmp_path / "full"), _weights(tmp_path / "killed")
     assert all(torch.equal(ours[k], theirs[k]) for k in ours)

@@ -110,15 +110,15 @@ def test_the_command_prints_json_lines_and_latency_and_writes_an_mcap(
 def test_recognise_refuses_what_its_models_were_not_made_for(
     tiny_store, segment_run, segmented, tmp_path, capsys
 ):
-    from surgeme.learners.checkpoint import load_checkpoint, save_checkpoint
+    from surgeme.learners.checkpoint import read_checkpoint, save_checkpoint
 
     out, _ = segmented
     path = str(_trial_file(tiny_store))
     other = tmp_path / "other-run"
     shutil.copytree(segment_run, other)
-    state = load_checkpoint(other / "checkpoint.pt")
-    next(iter(state["model"].values())).add_(1.0)  # other weights, same settings
-    save_checkpoint(other / "checkpoint.pt", state)
+    checkpoint = read_checkpoint(other / "checkpoint.pt")
+    next(iter(checkpoint.model.values())).add_(1.0)  # other weights, same settings
+    save_checkpoint(other / "checkpoint.pt", checkpoint.to_dict())
     cases = [
         (["recognise", str(other), path, "--model", str(out)], "not the encoder whose embeddings"),
         (

@@ -15,7 +15,6 @@ import torch
 from surgeme.errors import SurgemeError
 from surgeme.learners.checkpoint import (
     CHECKPOINT_FORMAT,
-    load_checkpoint,
     read_checkpoint,
     save_checkpoint,
 )
@@ -61,7 +60,6 @@ def test_a_checkpoint_round_trips(segment_run, tmp_path):
     save_checkpoint(tmp_path / CHECKPOINT, checkpoint.to_dict())
     again = read_checkpoint(tmp_path / CHECKPOINT)
     assert again.settings == checkpoint.settings and _same(again.to_dict(), checkpoint.to_dict())
-    assert _same(load_checkpoint(tmp_path / CHECKPOINT), checkpoint.to_dict())
 
 
 def test_a_newer_checkpoint_is_refused(segment_run, tmp_path):

@@ -20,7 +20,7 @@ from surgeme.cli import main
 from surgeme.errors import SurgemeError
 from surgeme.files import atomic_path, is_temporary, temporary_path
 from surgeme.ingest.jigsaws import JigsawsFormatError, read_kinematics, read_meta, read_transcription
-from surgeme.learners.checkpoint import load_checkpoint
+from surgeme.learners.checkpoint import read_checkpoint
 from surgeme.learners.embed import embed
 from surgeme.learners.run_folder import CHECKPOINT
 from surgeme.learners.settings import EmbedSettings, TrainSettings
@@ -91,9 +91,9 @@ def test_a_loss_that_turns_non_finite_stops_training_and_keeps_the_last_good_che
     )
     with pytest.raises(SurgemeError, match="training loss became nan in epoch 1"):
         train(tiny_store, run, settings, progress=False)
-    state = load_checkpoint(run / CHECKPOINT)  # the step before the loss went wrong
-    assert state["epoch"] == 0 and state["step"] >= 1
-    assert all(torch.isfinite(v).all() for v in state["model"].values() if v.is_floating_point())
+    state = read_checkpoint(run / CHECKPOINT)  # the step before the loss went wrong
+    assert state.epoch == 0 and state.step >= 1
+    assert all(torch.isfinite(v).all() for v in state.model.values() if v.is_floating_point())
     assert no_temporaries(run)
 
 

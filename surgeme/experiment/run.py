@@ -20,7 +20,7 @@ from surgeme.errors import SurgemeError
 from surgeme.evaluation.run import evaluate
 from surgeme.experiment.plan import Plan, Recipe, read_plan
 from surgeme.files import check_writable, write_atomic, write_results
-from surgeme.learners.checkpoint import load_checkpoint
+from surgeme.learners.checkpoint import read_checkpoint
 from surgeme.learners.embed import embed, weights_identity
 from surgeme.learners.run_folder import CHECKPOINT, SETTINGS_FILE, read_metrics
 from surgeme.learners.settings import EmbedSettings, TrainSettings, read_settings
@@ -40,7 +40,7 @@ RANKED_BY = ("gesture", "louo")
 def _train(recipe: Recipe, store: Path, run: Path, progress: bool) -> None:
     checkpoint = run / CHECKPOINT
     if checkpoint.is_file():
-        done = load_checkpoint(checkpoint)["epoch"]
+        done = read_checkpoint(checkpoint).epoch
         if done >= recipe.settings.epochs:
             log.info(f"{recipe.name}: trained ({done} epochs), reused")
             return

@@ -93,11 +93,6 @@ def read_checkpoint(path: Path) -> Checkpoint:
     return Checkpoint.from_dict(state, path)
 
 
-def load_checkpoint(path: Path) -> dict[str, Any]:
-    """``read_checkpoint``'s record as the state dict, for readers that hand its parts to torch."""
-    return read_checkpoint(path).to_dict()
-
-
 def rng_state() -> dict[str, Any]:
     state = {"torch": torch.get_rng_state()}
     if torch.cuda.is_available():

@@ -20,7 +20,6 @@ from surgeme.console import progress as show_progress
 from surgeme.errors import SurgemeError
 from surgeme.files import check_writable
 from surgeme.learners import distributed
-from surgeme.learners.checkpoint import Checkpoint
 from surgeme.learners.encoder import load_encoder, read_run
 from surgeme.learners.heap import retained_heap
 from surgeme.learners.inputs import model_input
@@ -93,7 +92,7 @@ def embed(
 
     rows = windows.copy()
     rows["encoder_tasks"] = ",".join(trained.tasks or ())
-    epoch = None if state is None else Checkpoint.from_dict(state, run / CHECKPOINT).epoch
+    epoch = None if state is None else state.epoch
     rows["checkpoint"] = UNTRAINED if epoch is None else f"{run.name}@epoch{epoch}"
     info = TableInfo(
         store=str(store.root.resolve()),
