@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 from collections.abc import Iterable
+from pathlib import Path
 from typing import Any
 
 from surgeme.errors import SurgemeError
@@ -111,3 +112,13 @@ def join_spaced(parser: argparse.ArgumentParser, argv: list[str]) -> tuple[list[
 def tasks_help(what: str) -> str:
     """The help of a ``--tasks`` flag; ``what`` says what the tasks are for (``"to ingest"``)."""
     return f"tasks {what}, comma-separated (or repeat the flag), of {', '.join(TASKS)} (default: all)"
+
+
+def add_cache_flags(parser: argparse.ArgumentParser) -> None:
+    """``--cache-dir`` and ``--ignore-free-space``, for the commands that read the decoded cache."""
+    from surgeme.disk import add_ignore_flag
+
+    parser.add_argument(
+        "--cache-dir", type=Path, default=None, help="folder for the decoded cache (default: STORE/.cache)"
+    )
+    add_ignore_flag(parser)

@@ -465,15 +465,17 @@ def test_a_full_disk_in_ingest_and_train_is_one_line_and_leaves_no_temporary(
 def test_a_full_disk_while_the_cache_is_built_is_one_line_not_a_bus_error(
     store: Path, tmp_path: Path
 ) -> None:
-    """A full disk while the cache is written is one line naming the cache's file (the memory-mapped cache
-    of earlier versions was killed by SIGBUS, exit 135, here)."""
+    """A cache that would not fit is refused before it is built; built anyway, the full disk is one line
+    naming the cache's file (the memory-mapped cache of earlier versions was killed by SIGBUS here)."""
     disk = tmp_path / "disk"
     disk.mkdir()
-    train = in_namespace(
-        small_disk(disk, "1m"),
-        "train", store, tmp_path / "run", "--size", "32x24", "--epochs", "1", "--cache-dir", disk / "cache",
-        after=leftovers(disk),
-    )  # fmt: skip
+    cache = disk / "cache"
+    argv = ["train", store, tmp_path / "run", "--size", "32x24", "--epochs", "1", "--cache-dir", cache]
+    refused = in_namespace(small_disk(disk, "1m"), *argv, after=leftovers(disk))
+    assert refused.returncode == 2 and "LEFT" not in refused.stdout, refused.stderr
+    line = error_line(refused)
+    assert f"{disk / 'cache'}: the decoded cache needs about" in line and "--ignore-free-space" in line
+    train = in_namespace(small_disk(disk, "1m"), *argv, "--ignore-free-space", after=leftovers(disk))
     assert train.returncode == 2 and "LEFT" not in train.stdout, train.stderr
     line = error_line(train)
     assert "No space left on device" in line and str(disk / "cache") in line

@@ -25,8 +25,8 @@ from surgeme.store import (
     to_device,
     window_frames,
 )
-from surgeme.store.format import FLOW_SCALE
 from surgeme.store.cache import entry_key
+from surgeme.store.format import FLOW_SCALE
 from surgeme.store.frame_pack import FramePack
 from surgeme.store.mcap_reader import read_flow
 

@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from surgeme.disk import add_ignore_flag
+
 HELP = "train, embed and evaluate several recipes from a TOML plan, and rank them by LOUO gesture accuracy"
 DESCRIPTION = (
     "Compare training recipes on one store: PLAN.toml names the store, its tasks and [[recipe]] tables of "
@@ -18,12 +20,15 @@ DESCRIPTION = (
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("plan", type=Path, help="the plan (TOML)")
     parser.add_argument("out", type=Path, help="folder for runs, tables, the evaluation and the report")
+    add_ignore_flag(parser)
 
 
 def run(args: argparse.Namespace) -> int:
     from surgeme.experiment.run import run_plan
 
-    everything = run_plan(args.plan, args.out, progress=not args.quiet)
+    everything = run_plan(
+        args.plan, args.out, progress=not args.quiet, ignore_free_space=args.ignore_free_space
+    )
     best = everything["ranking"][0]
     print(
         f"experiment: {len(everything['ranking'])} rows; best LOUO gesture accuracy "

@@ -37,7 +37,7 @@ log = logging.getLogger(__name__)
 RANKED_BY = ("gesture", "louo")
 
 
-def _train(recipe: Recipe, store: Path, run: Path, progress: bool) -> None:
+def _train(recipe: Recipe, store: Path, run: Path, progress: bool, ignore_free_space: bool) -> None:
     checkpoint = run / CHECKPOINT
     if checkpoint.is_file():
         done = read_checkpoint(checkpoint).epoch
@@ -47,18 +47,32 @@ def _train(recipe: Recipe, store: Path, run: Path, progress: bool) -> None:
         log.info(f"{recipe.name}: resuming at epoch {done + 1}")
     else:
         log.info(f"{recipe.name}: training")
-    train(store, run, recipe.settings, resume=checkpoint.is_file(), progress=progress)
+    train(
+        store,
+        run,
+        recipe.settings,
+        resume=checkpoint.is_file(),
+        progress=progress,
+        ignore_free_space=ignore_free_space,
+    )
 
 
 def _embed(
-    run: Path, store: Path, out: Path, tasks: tuple[str, ...], untrained: bool, progress: bool
+    run: Path,
+    store: Path,
+    out: Path,
+    tasks: tuple[str, ...],
+    untrained: bool,
+    progress: bool,
+    ignore_free_space: bool,
 ) -> Path:
     """Embed unless ``out`` already holds a table of these very weights."""
     if out.is_file():
         current = weights_identity(run, read_settings(run / SETTINGS_FILE), untrained)
         if read_embeddings(out)[2].weights == current:
             return out
-    embed(run, store, out, EmbedSettings(tasks=tasks, untrained=untrained), progress=progress)
+    settings = EmbedSettings(tasks=tasks, untrained=untrained)
+    embed(run, store, out, settings, progress=progress, ignore_free_space=ignore_free_space)
     return out
 
 
@@ -229,7 +243,9 @@ def _changed(recipe: Recipe) -> dict:
     return {k: v for k, v in dataclasses.asdict(recipe.settings).items() if defaults[k] != v}
 
 
-def run_plan(plan_path: Path | str, out: Path | str, *, progress: bool = True) -> dict:
+def run_plan(
+    plan_path: Path | str, out: Path | str, *, progress: bool = True, ignore_free_space: bool = False
+) -> dict:
     """Run (or resume) the plan at ``plan_path`` into ``out``; returns what ``results.json`` holds."""
     plan = read_plan(plan_path)
     out = Path(out)
@@ -243,11 +259,11 @@ def run_plan(plan_path: Path | str, out: Path | str, *, progress: bool = True) -
         tables = []
         for recipe in plan.recipes:
             run = out / "runs" / recipe.name
-            _train(recipe, plan.store, run, progress)
+            _train(recipe, plan.store, run, progress, ignore_free_space)
             for untrained in (False, True):
                 name = f"{recipe.name}-untrained" if untrained else recipe.name
                 path = out / "embeddings" / f"{name}.parquet"
-                table = _embed(run, plan.store, path, tuple(tasks), untrained, progress)
+                table = _embed(run, plan.store, path, tuple(tasks), untrained, progress, ignore_free_space)
                 sources[name] = str(table)
                 tables.append(table)
         results = evaluate(tables, out / "evaluation", plan.evaluate, store=plan.store, progress=progress)

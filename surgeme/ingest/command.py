@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from surgeme.disk import add_ignore_flag
 from surgeme.ingest.settings import IngestSettings
 from surgeme.options import add_flags, settings_from_args
 
@@ -14,7 +15,9 @@ DESCRIPTION = (
     "the 76 kinematics columns, /tf, calibration and gestures, plus index.parquet, segments.parquet, "
     "stats.parquet and info.json. Parallel and resumable: run it again to continue or to update, and only "
     "what changed is rewritten. A store file is only ever replaced by a complete new one; --prune is the "
-    "only way files are removed. Exit status 0 when every usable trial is in the store, 1 when a trial "
+    "only way files are removed. A run of more than a few minutes of video first says what it will take "
+    "(store bytes and time, measured on its first frames) and refuses at once when the store's disk lacks "
+    "the space. Exit status 0 when every usable trial is in the store, 1 when a trial "
     "failed or was skipped for a bad file, 2 on an error."
 )
 
@@ -41,6 +44,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
         help="check every chunk's CRC of the files kept, not only their summary",
     )
     parser.add_argument("--wait", action="store_true", help="wait for another writer of STORE to finish")
+    add_ignore_flag(parser)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -54,6 +58,7 @@ def run(args: argparse.Namespace) -> int:
         verify=args.verify,
         wait=args.wait,
         progress=not args.quiet,
+        ignore_free_space=args.ignore_free_space,
     )
     print(report.summary())
     return report.exit_status

@@ -24,7 +24,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from surgeme.console import progress as show_progress
+from surgeme.disk import check_free
 from surgeme.errors import SurgemeError
+from surgeme.ingest.estimate import ESTIMATE_FROM_FRAMES, estimate_ingest
 from surgeme.ingest.jigsaws import JigsawsTree, Trial, discover
 from surgeme.ingest.settings import IngestSettings
 from surgeme.ingest.trial import ingest_trial, stale_reason, trial_path
@@ -95,6 +97,7 @@ def ingest_tree(
     verify: bool = False,
     wait: bool = False,
     progress: bool = True,
+    ignore_free_space: bool = False,
 ) -> IngestReport:
     """Bring ``store`` up to date with the JIGSAWS tree at ``root``; see the module docstring."""
     settings = settings or IngestSettings()
@@ -107,6 +110,7 @@ def ingest_tree(
     with WriterLock(store, "store", wait=wait):
         _record_skips(tree, report)
         jobs = _plan(tree, store, settings, verify, report)
+        _check_space(jobs, store, settings, ignore_free_space)
         _find_stale(tree, store, report)
         _run(jobs, settings, report, progress)
         if prune:
@@ -151,6 +155,21 @@ def _plan(
         jobs[trial.name] = (trial, path, settings, folds)
         report.ingested[trial.name] = reason
     return jobs
+
+
+def _check_space(jobs: dict[str, tuple], store: Path, settings: IngestSettings, ignore: bool) -> None:
+    """Say what a large run will take, and refuse one that would not fit the free disk."""
+    trials = [args[0] for args in jobs.values()]
+    if sum(t.n_kinematics_rows for t in trials) < ESTIMATE_FROM_FRAMES:
+        return
+    folds = {name: args[3] for name, args in jobs.items()}
+    estimate = estimate_ingest(trials, settings, folds)
+    if estimate is None:
+        return
+    log.info(f"ingesting {estimate.describe()}")
+    replaced = sum(args[1].stat().st_size for args in jobs.values() if args[1].is_file())
+    in_flight = estimate.workers * estimate.bytes / estimate.trials  # new files beside the old ones
+    check_free(store, estimate.bytes - replaced + in_flight, "ingesting", ignore=ignore)
 
 
 def _find_stale(tree: JigsawsTree, store: Path, report: IngestReport) -> None:

@@ -1,20 +1,32 @@
-"""`surgeme summary ROOT`: what the reader finds in a JIGSAWS tree, and which trials it must skip."""
+"""`surgeme summary ROOT`: what the reader finds in a JIGSAWS tree, which trials it must skip, and what
+ingesting it with the given settings will take (``surgeme.ingest.estimate``)."""
 
 from __future__ import annotations
 
 import argparse
 from collections import Counter
 
-from surgeme.arguments import add_tasks, task_list
+from surgeme.ingest.command import FLAGS
 from surgeme.ingest.jigsaws import JigsawsTree, discover
+from surgeme.ingest.settings import IngestSettings
+from surgeme.options import add_flags, settings_from_args
 from surgeme.vocabulary import SKILLS
 
-HELP = "summarise a JIGSAWS tree: usable trials per task, skill and surgeon, and skipped trials with reasons"
+HELP = (
+    "summarise a JIGSAWS tree: usable trials per task, skill and surgeon, skipped trials with reasons, "
+    "and what ingesting it will take"
+)
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("root", help="JIGSAWS root folder (the one holding Suturing/, Knot_Tying/, ...)")
-    add_tasks(parser, "to summarise")
+    add_flags(parser, IngestSettings, only=FLAGS)
+    parser.add_argument(
+        "--no-estimate",
+        dest="estimate",
+        action="store_false",
+        help="do not time ingest's first frames to estimate its disk and time",
+    )
 
 
 def describe(tree: JigsawsTree) -> str:
@@ -40,5 +52,16 @@ def describe(tree: JigsawsTree) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    print(describe(discover(args.root, task_list(args.tasks))))
+    from surgeme.ingest.estimate import estimate_ingest
+    from surgeme.ingest.pipeline import trial_folds
+
+    settings = settings_from_args(IngestSettings, args)
+    settings.check()
+    tree = discover(args.root, settings.tasks)
+    print(describe(tree))
+    if args.estimate and tree.trials:
+        folds = {trial.name: trial_folds(tree, trial) for trial in tree.trials}
+        estimate = estimate_ingest(tree.trials, settings, folds)
+        said = estimate.describe() if estimate else "no estimate (none of the first trials could be read)"
+        print(f"  ingest at these settings: {said}")
     return 0

@@ -155,8 +155,10 @@ def ingest_trial(
     settings: IngestSettings,
     folds: tuple[str, str],
     progress: Callable[[int], None] | None = None,
+    limit: int | None = None,
 ) -> TrialInfo:
-    """Write ``trial`` to ``path`` (atomically) and return what its metadata says.
+    """Write ``trial`` to ``path`` (atomically) and return what its metadata says; ``limit``: only its
+    first ``limit`` frames (what an estimate of the whole run times).
 
     Raises ``SurgemeError`` subclasses (``VideoError``, ``JigsawsFormatError``) for bad input; nothing
     appears at ``path`` unless the whole file was written, and a file already there is replaced only by
@@ -173,10 +175,13 @@ def ingest_trial(
         first = readers[settings.cameras[0]]
         fps = first.fps
         n_frames = min(len(kinematics), *(r.header_frames for r in readers.values()))
+        if limit is not None:
+            n_frames = min(n_frames, limit)
         kept, clipped, dropped = clip_segments(trial.segments, n_frames)
         out = stack.enter_context(GroupedMcapWriter(path))
         video = write_video(out, readers, algorithm, settings, fps, n_frames, progress)
-        video_frames = {camera: reader.finish() for camera, reader in readers.items()}
+        # A limited run reads no further than its frames: checking the video's length decodes it all.
+        video_frames = {c: r.decoded if limit else r.finish() for c, r in readers.items()}
         write_calibration(out, settings.cameras, video.video_size, fps, n_frames)
         write_kinematics(out, kinematics[:n_frames], fps, settings.cameras, trial.task)
         write_gestures(out, runs(kept, n_frames), fps)

@@ -45,6 +45,7 @@ def embed(
     *,
     cache_dir: Path | str | None = None,
     progress: bool = True,
+    ignore_free_space: bool = False,
 ) -> pd.DataFrame:
     """Write ``out`` (one row per window of the tasks) and return its rows without the embeddings.
 
@@ -64,7 +65,13 @@ def embed(
     size_check = TrainSettings.from_json(trained.to_json() | {"tasks": list(tasks)})
     check_size(store, size_check)
     cache = open_cache(
-        store, tasks, trained.cameras, images=trained.images, cache_dir=cache_dir, progress=progress
+        store,
+        tasks,
+        trained.cameras,
+        images=trained.images,
+        cache_dir=cache_dir,
+        progress=progress,
+        ignore_free_space=ignore_free_space,
     )
 
     model, compute = load_encoder(trained, state, distributed.start().device)

@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from surgeme.arguments import add_cache_flags
 from surgeme.learners.settings import EmbedSettings
 from surgeme.options import add_flags, settings_from_args
 
@@ -20,16 +21,22 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("store", type=Path, help="store whose windows to embed (any task: transfer)")
     parser.add_argument("out", type=Path, help="embeddings table to write (.parquet)")
     add_flags(parser, EmbedSettings)
-    parser.add_argument(
-        "--cache-dir", type=Path, default=None, help="folder for the decoded cache (default: STORE/.cache)"
-    )
+    add_cache_flags(parser)
 
 
 def run(args: argparse.Namespace) -> int:
     from surgeme.learners.embed import embed  # torch loads only when a run starts, not for --help
 
     settings = settings_from_args(EmbedSettings, args)
-    rows = embed(args.run, args.store, args.out, settings, cache_dir=args.cache_dir, progress=not args.quiet)
+    rows = embed(
+        args.run,
+        args.store,
+        args.out,
+        settings,
+        cache_dir=args.cache_dir,
+        progress=not args.quiet,
+        ignore_free_space=args.ignore_free_space,
+    )
     print(summary(rows, args.out))
     return 0
 

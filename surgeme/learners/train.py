@@ -112,6 +112,7 @@ class _Options:
     stop_after_steps: int | None = None
     rank_digests: bool = False
     cache_dir: Path | None = None
+    ignore_free_space: bool = False
 
 
 def train(
@@ -124,10 +125,12 @@ def train(
     cache_dir: Path | str | None = None,
     stop_after_steps: int | None = None,
     rank_digests: bool = False,
+    ignore_free_space: bool = False,
 ) -> pd.DataFrame:
     """Train (or resume) the run in ``run`` on ``store_path``'s windows; returns the metrics per epoch.
 
-    ``cache_dir`` holds the decoded cache when the store cannot be written. ``rank_digests`` makes every
+    ``cache_dir`` holds the decoded cache when the store cannot be written; ``ignore_free_space`` builds
+    it even when its estimated size exceeds the free disk. ``rank_digests`` makes every
     process write ``RUN/weights-rank<r>.sha256`` at the end (tests of distributed training); otherwise
     only the main process writes. One process writes a run folder at a time (its ``WriterLock``).
     """
@@ -140,7 +143,11 @@ def train(
     check_size(store, settings)
     _previous_state(run, settings, resume)  # every check before anything is written
     options = _Options(
-        progress, stop_after_steps, rank_digests, None if cache_dir is None else Path(cache_dir)
+        progress,
+        stop_after_steps,
+        rank_digests,
+        None if cache_dir is None else Path(cache_dir),
+        ignore_free_space,
     )
     process = distributed.start()
     lock = WriterLock(run, "run") if process.main else contextlib.nullcontext()
@@ -195,17 +202,23 @@ def _open_cache(
     store: Store,
     settings: TrainSettings,
     process: distributed.Process,
-    cache_dir: Path | None,
-    progress: bool,
+    options: _Options,
 ) -> TrialCache:
     """The main process builds the cache if needed; the others wait, then open it."""
 
     def opened(show: bool) -> TrialCache:
-        tasks, cameras = settings.tasks, settings.cameras
-        return open_cache(store, tasks, cameras, images=settings.images, cache_dir=cache_dir, progress=show)
+        return open_cache(
+            store,
+            settings.tasks,
+            settings.cameras,
+            images=settings.images,
+            cache_dir=options.cache_dir,
+            progress=show,
+            ignore_free_space=options.ignore_free_space,
+        )
 
     if process.main:
-        cache = opened(progress)
+        cache = opened(options.progress)
     distributed.barrier(process)
     if not process.main:
         cache = opened(False)
@@ -243,7 +256,7 @@ def _train(
     windows = make_windows(store, settings.policy, settings.tasks, settings.hop)
     windows = with_future(store, windows, kinematics_shift(settings.objective))
     split = split_windows(windows, settings)
-    cache = _open_cache(store, settings, process, options.cache_dir, progress)
+    cache = _open_cache(store, settings, process, options)
     device, size = process.device, settings.input_hw
     vector_channels = input_channels(len(settings.cameras), images=False)
     compute = resolve(device, settings.precision, settings.channels_last)

@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from surgeme.arguments import add_cache_flags
 from surgeme.learners.settings import TrainSettings
 from surgeme.options import add_flags, settings_from_args
 
@@ -27,9 +28,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     add_flags(parser, TrainSettings, skip=("deterministic",))
     add_flags(parser, TrainSettings, only=("deterministic",))  # last, where --help has always had it
     parser.add_argument("--resume", action="store_true", help="continue the run in RUN where it stopped")
-    parser.add_argument(
-        "--cache-dir", type=Path, default=None, help="folder for the decoded cache (default: STORE/.cache)"
-    )
+    add_cache_flags(parser)
     parser.add_argument("--rank-digests", action="store_true", help=argparse.SUPPRESS)
 
 
@@ -44,6 +43,7 @@ def run(args: argparse.Namespace) -> int:
         progress=not args.quiet,
         cache_dir=args.cache_dir,
         rank_digests=args.rank_digests,
+        ignore_free_space=args.ignore_free_space,
     )
     if len(metrics):
         print(summary(metrics, args.run))
@@ -53,6 +53,8 @@ def run(args: argparse.Namespace) -> int:
 def summary(metrics: pd.DataFrame, run: Path) -> str:
     """The line ``surgeme train`` (and ``surgeme demo``) prints after a run of one epoch or more."""
     last = metrics.iloc[-1]
+    if last["val_loss"] != last["val_loss"]:  # NaN: no surgeon was held out
+        return f"train: {len(metrics)} epochs in {run}; no validation (no surgeon held out)"
     return (
         f"train: {len(metrics)} epochs in {run}; validation loss {last['val_loss']:.4f} "
         f"against trivial {last['trivial_val_loss']:.4f}"

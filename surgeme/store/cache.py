@@ -24,6 +24,7 @@ from __future__ import annotations
 import errno
 import hashlib
 import json
+import logging
 import shutil
 from collections.abc import Iterable
 from pathlib import Path
@@ -32,17 +33,25 @@ import numpy as np
 import pandas as pd
 
 from surgeme.console import progress as show_progress
+from surgeme.disk import check_free, format_bytes
 from surgeme.errors import SurgemeError
 from surgeme.files import atomic_path
 from surgeme.locks import WriterLock, held_by_other
+from surgeme.store.format import flow_topic
 from surgeme.store.frame_pack import FramePack, write_pack
+from surgeme.store.mcap_reader import topic_bytes
 from surgeme.store.store import Store
+from surgeme.vocabulary import N_KINEMATICS
+
+log = logging.getLogger(__name__)
 
 CACHE_VERSION = 2
 CACHE_FOLDER = ".cache"
 _KINEMATICS = "kinematics.npy"
 _EARLIER_SETTINGS = "settings.json"
 """The file that marks a cache folder of version 1."""
+FLOW_MARGIN = 1.05
+"""Frame packs at zstd level 1 against the store's chunks at level 3 (0.98-1.03 measured)."""
 
 
 class TrialCache:
@@ -108,9 +117,11 @@ def open_cache(
     images: bool = False,
     cache_dir: Path | str | None = None,
     progress: bool = True,
+    ignore_free_space: bool = False,
 ) -> TrialCache:
     """The cache of these tasks' trials (``images``: with the grayscale video frames), building the
-    entries that are missing."""
+    entries that are missing: refused at once when they would not fit the free disk (``cache_need``),
+    unless ``ignore_free_space``."""
     tasks = store.select_tasks(tasks)
     names = sorted(store.trials.index[store.trials["task"].isin(tasks)])
     cameras = store.check_cameras(tuple(cameras), names)
@@ -123,9 +134,24 @@ def open_cache(
     wanted = [_KINEMATICS] + [_pack(kind, c) for kind in ("flow", "image")[: 1 + images] for c in cameras]
     todo = [(name, entry) for name, entry in zip(names, entries, strict=True) if _missing(entry, wanted)]
     if todo:
-        _build(store, folder, todo, cameras, images, progress)
+        _build(store, folder, todo, cameras, images, progress, ignore_free_space)
     table = rows[["trial", "task", "surgeon", "n_frames"]].reset_index(drop=True)
     return TrialCache(entries, table, cameras, images)
+
+
+def cache_need(store: Store, trials: Iterable[str], cameras: tuple[str, ...], images: bool) -> float:
+    """The bytes the cache entries of ``trials`` will take: the store's compressed flow chunks (frame
+    packs take within a few percent of them), the float32 kinematics and, with ``images``, the grayscale
+    frames at half their raw bytes (what zstd gives on endoscope video)."""
+    need = 0.0
+    for trial in trials:
+        row = store.trials.loc[trial]
+        n_frames, pixels = int(row["n_frames"]), int(row["height"]) * int(row["width"])
+        flow = sum(topic_bytes(store.existing(trial), flow_topic(camera)) for camera in cameras)
+        need += FLOW_MARGIN * flow + n_frames * N_KINEMATICS * 4
+        if images:
+            need += 0.5 * n_frames * pixels * len(cameras)
+    return need
 
 
 def _pack(kind: str, camera: str) -> str:
@@ -143,11 +169,15 @@ def _build(
     cameras: tuple[str, ...],
     images: bool,
     progress: bool,
+    ignore_free_space: bool,
 ) -> None:
     """Build the missing files of these entries, one process at a time."""
     writer = held_by_other(store.root)
     if writer is not None:
         raise SurgemeError(f"{store.root}: the store is being written by {writer}; wait for it to finish")
+    need = cache_need(store, [name for name, _ in todo], cameras, images)
+    log.info(f"caching {len(todo)} trial(s): about {format_bytes(need)} in {folder}")
+    check_free(folder, need, "the decoded cache", ignore=ignore_free_space)
     try:
         lock = WriterLock(folder, "cache", wait=True)
         lock.acquire()

@@ -77,6 +77,17 @@ def read_trial_summary(path: Path | str) -> tuple[TrialInfo, dict[str, str]]:
     raise SurgemeError(f"{path}: no {TRIAL_METADATA!r} metadata record")
 
 
+def topic_bytes(path: Path | str, topic: str) -> int:
+    """The compressed bytes of ``topic``'s chunks in a store file (each chunk holds one channel), from
+    the file's summary alone."""
+    with _reading(path, "summary"), open(path, "rb") as stream:
+        summary = make_reader(stream).get_summary()
+        if summary is None:
+            raise ValueError("no summary section")
+        ids = {i for i, channel in summary.channels.items() if channel.topic == topic}
+        return sum(c.compressed_size for c in summary.chunk_indexes if ids & set(c.message_index_offsets))
+
+
 def read_kinematics(path: Path | str) -> np.ndarray:
     """The (n_frames, 76) float64 kinematics of a trial, exactly as in its text file (CRCs checked)."""
     with _reading(path, TOPIC_KINEMATICS), open(path, "rb") as stream:
