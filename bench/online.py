@@ -170,7 +170,7 @@ def larger_encoder(store, run: Path, out: Path, frames: int) -> dict:
     trained, _ = read_run(run, untrained=False)
     settings = dataclasses.replace(trained, size=(160, 120))
     model, compute = load_encoder(settings, None, torch.device("cpu"))
-    recogniser.encoder = torch_encoder(model, settings.input_hw, compute)
+    recogniser.encoder = torch_encoder(model, settings.size, compute)
     started = time.perf_counter()
     latencies = [p.latency_s * 1000 for p in play(source, recogniser, realtime=False)]
     fps = (recogniser.frame + 1) / (time.perf_counter() - started)

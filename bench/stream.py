@@ -38,8 +38,8 @@ from surgeme.learners.run_folder import SETTINGS_FILE
 from surgeme.learners.settings import TrainSettings
 from surgeme.learners.train import train
 from surgeme.store import dequantise, make_buffer, make_windows, open_cache, open_store, window_frames
-from surgeme.store.buffer import CENTRE_BIT
 from surgeme.store.format import STRIDE, WINDOW_FRAMES
+from surgeme.store.quantise import CENTRE_BIT
 
 TASKS = ("Suturing",)
 BATCH = 8
@@ -112,7 +112,7 @@ def decoded_memmap(store, cache, folder: Path) -> tuple[np.memmap, dict[str, int
     trials = cache.trials["trial"].tolist()
     counts = cache.trials["n_frames"].to_numpy() - 1
     starts = dict(zip(trials, np.concatenate([[0], np.cumsum(counts)[:-1]]).tolist(), strict=True))
-    height, width = cache.frame_size
+    width, height = cache.frame_size
     data = np.lib.format.open_memmap(
         folder / "flow.npy", "w+", np.uint16, (int(counts.sum()), 2, height, width)
     )
@@ -204,7 +204,7 @@ def bench_store(store_path: Path, work: Path, n_windows: int, passes: int, epoch
     cache_seconds = time.perf_counter() - started
     windows = make_windows(store, "sliding", TASKS, hop=4)
     windows = windows.sample(min(n_windows, len(windows)), random_state=0).reset_index(drop=True)
-    height, width = cache.frame_size
+    width, height = cache.frame_size
     started = time.perf_counter()
     memmap, starts = decoded_memmap(store, cache, work)
     memmap_seconds = time.perf_counter() - started

@@ -142,7 +142,7 @@ def measure(size: tuple[int, int], batch: int, variant: dict, seconds: float) ->
     encode = torch.compile(model.encoder) if variant["compile"] else model.encoder
 
     def step() -> None:
-        x = encoder_input(flow, size, compute)
+        x = encoder_input(flow, (size[1], size[0]), compute)
         with compute.autocast():
             prediction = forward(x)
         loss = F.mse_loss(prediction.float(), target)
@@ -152,7 +152,7 @@ def measure(size: tuple[int, int], batch: int, variant: dict, seconds: float) ->
 
     def embed_batch() -> None:
         with torch.inference_mode(), compute.autocast():
-            encode(encoder_input(flow, size, compute)).float()
+            encode(encoder_input(flow, (size[1], size[0]), compute)).float()
 
     out = {}
     heap = contextlib.nullcontext() if variant.get("malloc_defaults") else retained_heap()

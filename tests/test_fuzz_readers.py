@@ -44,6 +44,7 @@ from surgeme.ingest.jigsaws import (
     read_transcription,
 )
 from surgeme.store import inspect, mcap_reader
+from surgeme.store.quantise import dequantise_flow
 from surgeme.store.store import Store, open_store
 from surgeme.synth.layout import format_kinematics, format_meta, format_transcription
 from surgeme.vocabulary import N_KINEMATICS, SKILLS
@@ -762,7 +763,7 @@ def test_mcap_reader_reads_of_a_damaged_file_are_exact_or_one_line(
         with surgeme_error_or_success(path) as raised:
             flow = mcap_reader.read_flow(path, 7)
         if not raised:
-            np.testing.assert_array_equal(flow, mcap_reader.dequantise_flow(original["flow"][7]))
+            np.testing.assert_array_equal(flow, dequantise_flow(original["flow"][7]))
 
 
 @fuzz(0.25)

@@ -22,8 +22,9 @@ from surgeme.ingest.settings import IngestSettings
 from surgeme.ingest.topics import quaternions
 from surgeme.ingest.trial import clip_segments, ingest_trial, runs
 from surgeme.store import mcap_reader
-from surgeme.store.flow import FARNEBACK_PARAMS, quantise_flow
+from surgeme.store.flow import FARNEBACK_PARAMS
 from surgeme.store.format import frame_time_ns
+from surgeme.store.quantise import dequantise_flow, quantise_flow
 from tests.synthetic import make_tree
 
 SIZE = (160, 120)
@@ -261,7 +262,7 @@ def test_quantisation_bound_and_clipping() -> None:
     flow[0, 0] = (600.0, -700.0)
     q = quantise_flow(flow)
     assert q.dtype == np.uint16 and q.shape == (48, 32)
-    back = mcap_reader.dequantise_flow(q.reshape(2, 24, 32))
+    back = dequantise_flow(q.reshape(2, 24, 32))
     error = np.abs(back - flow.transpose(2, 0, 1))
     error[:, 0, 0] = 0
     assert error.max() <= 1 / 128 + 1e-4

@@ -52,7 +52,7 @@ def test_model_works_at_any_input_size(cameras, size):
 def test_resize_scales_vectors_with_the_image():
     flow = torch.empty(1, 25, 4, 120, 160)
     flow[:, :, 0::2], flow[:, :, 1::2] = 4.0, 2.0  # u = 4 px, v = 2 px, both cameras
-    small = resize_flow(flow, (30, 80))
+    small = resize_flow(flow, (80, 30))
     assert small.shape == (1, 25, 4, 30, 80)
     assert torch.allclose(small[:, :, 0::2], torch.tensor(2.0)) and torch.allclose(
         small[:, :, 1::2], torch.tensor(0.5)
@@ -230,8 +230,8 @@ def test_both_cameras_train_and_embed_without_validation(stereo_store, tmp_path)
 def test_the_bf16_input_is_what_autocast_makes_of_the_fp32_input():
     centred = torch.randint(-3000, 3000, (2, 25, 2, 12, 16), dtype=torch.int16)
     cpu = torch.device("cpu")
-    fast = encoder_input(centred, (12, 16), Compute(cpu, torch.bfloat16, True))
-    reference = encoder_input(centred, (12, 16), Compute(cpu, torch.float32, False))
+    fast = encoder_input(centred, (16, 12), Compute(cpu, torch.bfloat16, True))
+    reference = encoder_input(centred, (16, 12), Compute(cpu, torch.float32, False))
     assert reference.dtype == torch.float32 and reference.shape == (2, 50, 12, 16)
     assert fast.is_contiguous(memory_format=torch.channels_last)
     assert torch.equal(fast, reference.to(torch.bfloat16))

@@ -84,8 +84,9 @@ def test_buffer_fields_come_from_the_same_frames_as_the_source(tiny_store, tiny_
     windows = make_windows(store, "sliding", ["Suturing"], hop=1)
     last = windows.groupby("trial").tail(1).index[:2].tolist()  # windows ending at the trial's end
     picked = windows.loc[[0, 37, *last]]
-    buffer = make_buffer(open_cache(store, ["Suturing"], progress=False), picked, batch_size=4, shuffle=False)
-    batch = buffer.sample()
+    cache = open_cache(store, ["Suturing"], progress=False)
+    assert cache.frame_size == (160, 120)  # (width, height), as sizes users see are
+    batch = make_buffer(cache, picked, batch_size=4, shuffle=False).sample()
     assert batch["flow"].shape == (4, N_FIELDS, 2, 120, 160) and batch["flow"].dtype == torch.int16
     assert batch["kinematics"].shape == (4, N_FIELDS, 76)
     flow = to_device(batch, "cpu")["flow"]

@@ -21,7 +21,7 @@ from surgeme.ingest.flow import FlowAlgorithm, SpeedHistogram, flow_preview
 from surgeme.ingest.jigsaws import Segment
 from surgeme.ingest.settings import IngestSettings
 from surgeme.ingest.video import VideoError, VideoReader, make_encoder
-from surgeme.store.flow import flow_gray, quantise_flow, resize
+from surgeme.store.flow import flow_gray, resize
 from surgeme.store.format import (
     FLOW_LAYOUT,
     FLOW_OFFSET,
@@ -43,6 +43,7 @@ from surgeme.store.format import (
     kinematics_message,
 )
 from surgeme.store.mcap_writer import GroupedMcapWriter, stamp
+from surgeme.store.quantise import quantise_flow
 from surgeme.vocabulary import GESTURES, MANIPULATOR_FIELDS, MANIPULATORS
 
 PROGRESS_EVERY = 30

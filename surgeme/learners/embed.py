@@ -24,8 +24,7 @@ from surgeme.learners.encoder import load_encoder, read_run
 from surgeme.learners.heap import retained_heap
 from surgeme.learners.inputs import model_input
 from surgeme.learners.run_folder import CHECKPOINT
-from surgeme.learners.settings import EmbedSettings, TrainSettings
-from surgeme.learners.train import check_size
+from surgeme.learners.settings import EmbedSettings, TrainSettings, check_size, store_size
 from surgeme.store import (
     UNTRAINED,
     TableInfo,
@@ -62,8 +61,7 @@ def embed(
     windows = make_windows(store, embedding.policy, tasks, embedding.hop)
     if windows.empty:
         raise SurgemeError(f"store {store.root} has no {embedding.policy} windows for {', '.join(tasks)}")
-    size_check = TrainSettings.from_json(trained.to_json() | {"tasks": list(tasks)})
-    check_size(store, size_check)
+    check_size(trained.size, store_size(store, tasks))
     cache = open_cache(
         store,
         tasks,
@@ -91,7 +89,7 @@ def embed(
     progress_bar = show_progress(steps, "embedding", "batches", enabled=progress)
     with torch.inference_mode(), retained_heap(), progress_bar as bar:
         for _ in range(steps):
-            flow, _ = model_input(buffer.sample(), trained.input_hw, compute)
+            flow, _ = model_input(buffer.sample(), trained.size, compute)
             with compute.autocast():
                 parts.append(model.embed(flow).float().cpu())
             bar.update()

@@ -13,9 +13,10 @@ from __future__ import annotations
 
 import dataclasses
 import json
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from surgeme.arguments import comma_list, parse_size
 from surgeme.errors import SurgemeError
@@ -23,6 +24,9 @@ from surgeme.numbers import require_finite
 from surgeme.options import tasks_flag
 from surgeme.store import DEFAULT_HOP, POLICIES
 from surgeme.vocabulary import CAMERA_CHOICES, CAMERAS, MOTION_COLUMNS, N_KINEMATICS
+
+if TYPE_CHECKING:
+    from surgeme.store import Store
 
 TARGETS: dict[str, tuple[int, ...]] = {"all": tuple(range(N_KINEMATICS)), "motion": MOTION_COLUMNS}
 """Regression targets: all 76 columns (the paper's), or the 14 patient-side velocity and gripper columns,
@@ -221,3 +225,17 @@ def read_settings(path: Path) -> TrainSettings:
         return TrainSettings.from_json(json.loads(path.read_text()))
     except (OSError, ValueError, TypeError, KeyError) as error:
         raise SurgemeError(f"{path}: unreadable run settings ({error})") from None
+
+
+def store_size(store: Store, tasks: Iterable[str]) -> tuple[int, int]:
+    """(width, height) of the store's flow for ``tasks``: the smallest width and height of their trials."""
+    trials = store.trials[store.trials["task"].isin(tuple(tasks))]
+    return int(trials["width"].min()), int(trials["height"].min())
+
+
+def check_size(size: tuple[int, int], stored: tuple[int, int], what: str = "--size") -> None:
+    """A learner reads the store's flow at its size or smaller, never larger: refuse a ``size`` larger
+    either way than the ``stored`` flow's, both (width, height). ``what`` names the size in the error."""
+    (width, height), (most_width, most_height) = size, stored
+    if width > most_width or height > most_height:
+        raise SurgemeError(f"{what} {width}x{height} is larger than the store's {most_width}x{most_height}")

@@ -42,7 +42,7 @@ from surgeme.learners.normalise import Standardiser
 from surgeme.learners.objectives import build_model, kinematics_shift, scores
 from surgeme.learners.precision import Compute, resolve
 from surgeme.learners.run_folder import CHECKPOINT, SETTINGS_FILE, write_metrics
-from surgeme.learners.settings import TARGETS, TrainSettings, read_settings
+from surgeme.learners.settings import TARGETS, TrainSettings, check_size, read_settings, store_size
 from surgeme.locks import LOCK_FILE, OWNER_SUFFIX, WriterLock
 from surgeme.store import (
     Store,
@@ -140,7 +140,7 @@ def train(
         raise SurgemeError(f"{run}: exists and is not a folder; choose a new run folder")
     store = open_store(store_path)
     settings = resolve_settings(store, settings)
-    check_size(store, settings)
+    check_size(settings.size, store_size(store, settings.tasks))
     _previous_state(run, settings, resume)  # every check before anything is written
     options = _Options(
         progress,
@@ -235,15 +235,6 @@ def resolve_settings(store: Store, settings: TrainSettings) -> TrainSettings:
     return dataclasses.replace(settings, tasks=tasks, size=size)
 
 
-def check_size(store: Store, settings: TrainSettings) -> None:
-    """The learner reads the store's flow at its size or smaller, never larger."""
-    height, width = settings.input_hw
-    trials = store.trials[store.trials["task"].isin(settings.tasks)]
-    if height > trials["height"].min() or width > trials["width"].min():
-        stored = f"{trials['width'].min()}x{trials['height'].min()}"
-        raise SurgemeError(f"--size {width}x{height} is larger than the store's {stored}")
-
-
 def _train(
     store: Store,
     run: Path,
@@ -257,7 +248,7 @@ def _train(
     windows = with_future(store, windows, kinematics_shift(settings.objective))
     split = split_windows(windows, settings)
     cache = _open_cache(store, settings, process, options)
-    device, size = process.device, settings.input_hw
+    device, size = process.device, settings.size
     vector_channels = input_channels(len(settings.cameras), images=False)
     compute = resolve(device, settings.precision, settings.channels_last)
     memory = torch.channels_last if compute.channels_last else torch.contiguous_format
@@ -446,7 +437,7 @@ def evaluate(
         reuse=True,
         kinematics_shift=kinematics_shift(settings.objective),
     )
-    size = settings.input_hw
+    size = settings.size
     errors = trivial = count = 0.0
     for _ in range(buffer.sampler.steps_per_epoch):
         batch = buffer.sample()

@@ -1,18 +1,18 @@
 """Online recognition: a recording played as a stream, flow computed frame by frame, a gesture every hop.
 
 Per frame: the image is resized to the store's flow size (area interpolation) and made grayscale, and
-the flow from the previous frame is computed with the store's own algorithm and parameters and quantised
-as the store quantises it, all as ingest did (``surgeme.store.flow``). From the trial's own video (what
-ingest read) the fields are therefore the stored ones. From a store ``.mcap`` file the frames are the
-store's re-encoded video, which is lossy (H.264 or JPEG), so the fields recomputed from them differ
-slightly from the stored fields the encoder was trained on. Only fields that some window will read are
-computed, each once; a ring buffer keeps the last 49 fields (and grayscale frames, for encoders that
-read them). When frame ``s + 49`` arrives the window starting at ``s`` (fields s, s+2, ..., s+48) is
-complete: the frozen encoder embeds it, and the causal temporal model takes one step
-(``surgeme.segmentation.model.Streaming``: bounded state, no pass over the past) and emits the gesture
-of the window's centre frame ``s + 24``. Each prediction therefore comes 25 frames (0.83 s at 30 fps)
-after the frame it labels, plus the computing time measured as its latency: from the arrival of the
-window's last frame to the prediction.
+the flow from the previous frame is computed with the store's own algorithm and parameters, all as
+ingest did (``surgeme.store.flow``), then quantised as the store quantises it and centred as the
+learner's batches are (``surgeme.store.quantise``). From the trial's own video (what ingest read) the
+fields are therefore the stored ones. From a store ``.mcap`` file the frames are the store's re-encoded
+video, which is lossy (H.264 or JPEG), so the fields recomputed from them differ slightly from the stored
+fields the encoder was trained on. Only fields that some window will read are computed, each once; a
+ring buffer keeps the last 49 fields (and grayscale frames, for encoders that read them). When frame
+``s + 49`` arrives the window starting at ``s`` (fields s, s+2, ..., s+48) is complete: the frozen
+encoder embeds it, and the causal temporal model takes one step (``surgeme.segmentation.model.Streaming``:
+bounded state, no pass over the past) and emits the gesture of the window's centre frame ``s + 24``.
+Each prediction therefore comes 25 frames (0.83 s at 30 fps) after the frame it labels, plus the
+computing time measured as its latency: from the arrival of the window's last frame to the prediction.
 """
 
 from __future__ import annotations
@@ -30,8 +30,9 @@ import torch
 
 from surgeme.errors import SurgemeError
 from surgeme.store import N_FIELDS, STRIDE, WINDOW_FRAMES
-from surgeme.store.flow import FlowFunction, flow_gray, flow_settings, quantise_flow
-from surgeme.store.format import CENTRE, FLOW_OFFSET, flow_topic
+from surgeme.store.flow import FlowFunction, flow_gray, flow_settings
+from surgeme.store.format import CENTRE, flow_topic
+from surgeme.store.quantise import centred
 from surgeme.vocabulary import parse_trial_name
 
 if TYPE_CHECKING:
@@ -47,13 +48,6 @@ VIDEO_SUFFIXES = (".avi", ".mp4", ".mov", ".mkv")
 Encoder = Callable[[np.ndarray, np.ndarray | None], np.ndarray]
 """A (1, 25, cameras*2, H, W) int16 window (and its (1, 25, 1, H, W) uint8 grayscale frames, or None)
 -> its (D,) embedding."""
-
-
-def centred(flow: np.ndarray) -> np.ndarray:
-    """(H, W, 2) float flow -> (2, H, W) int16: the store's quantisation (``quantise_flow``), centred by
-    its offset as the learner's batches are."""
-    height, width = flow.shape[:2]
-    return (quantise_flow(flow).reshape(2, height, width).astype(np.int32) - FLOW_OFFSET).astype(np.int16)
 
 
 @dataclass(frozen=True)
@@ -152,8 +146,8 @@ class Prediction:
 class Recogniser:
     """Feed frames in order with ``push``; every hop a window completes and a ``Prediction`` comes out.
 
-    ``encoder`` embeds a window (given its grayscale frames too when ``images``); ``step`` maps a (D,)
-    embedding to class probabilities.
+    ``size`` is the flow's (width, height); ``encoder`` embeds a window (given its grayscale frames too
+    when ``images``); ``step`` maps a (D,) embedding to class probabilities.
     """
 
     def __init__(
@@ -229,7 +223,7 @@ def play(source: Source, recogniser: Recogniser, realtime: bool) -> Iterator[Pre
 
 
 def torch_encoder(model: torch.nn.Module, size: tuple[int, int], compute: Compute) -> Encoder:
-    """An ``encoder`` for ``Recogniser`` from a run's frozen model at its input ``size`` (height, width)."""
+    """An ``encoder`` for ``Recogniser`` from a run's frozen model at its input ``size`` (width, height)."""
     from surgeme.learners.inputs import encoder_input
 
     @torch.inference_mode()

@@ -23,6 +23,7 @@ import torch
 
 from surgeme.errors import SurgemeError
 from surgeme.files import remove_abandoned
+from surgeme.learners.settings import check_size
 from surgeme.segmentation import model as tcn
 from surgeme.segmentation.models_file import EVERY_TRIAL, ModelsFile, TemporalModel, read_models
 from surgeme.segmentation.online import (
@@ -127,16 +128,14 @@ def build(
     chosen = choose(content, source, settings, folder)
     flow = _check_flow(content, source, folder)
     model, trained, compute = _encoder(run, content)
-    width, height = trained.size
-    if width > flow["width"] or height > flow["height"]:
-        raise SurgemeError(f"{run}: the encoder reads {width}x{height}, more than the flow's size")
+    check_size(trained.size, (flow["width"], flow["height"]), f"{run}: the encoder's input")
     streaming = tcn.Streaming(tcn.build(chosen.model.config, chosen.model.state))
     mean, std = chosen.model.mean.numpy(), chosen.model.std.numpy()
     recogniser = Recogniser(
         flow=flow_function(flow["algorithm"], flow["params"]),
         size=(flow["width"], flow["height"]),
         hop=hop,
-        encoder=torch_encoder(model, trained.input_hw, compute),
+        encoder=torch_encoder(model, trained.size, compute),
         step=lambda embedding: streaming.step((embedding - mean) / std),
         classes=chosen.classes,
         images=trained.images,

@@ -1,9 +1,10 @@
 """The MCAP store's public reading API, for every stage downstream of ingest.
 
 Trials and segments (``open_store``), windows (``make_windows``), the decoded cache (``open_cache``), the
-replay buffer (``make_buffer``), the embeddings table, and the store's format constants. Names are
-imported on first use (PEP 562), so that importing one of them (a constant for a command's flags, the
-MCAP schemas an ingest worker needs) does not pull in torch and TorchRL with the buffer.
+replay buffer (``make_buffer``) and its flow's dequantisation, the embeddings table, and the store's
+format constants. Names are imported on first use (PEP 562), so that importing one of them (a constant
+for a command's flags, the MCAP schemas an ingest worker needs) does not pull in torch and TorchRL with
+the buffer.
 """
 
 from __future__ import annotations
@@ -13,7 +14,6 @@ from surgeme.lazy import lazy_exports
 _EXPORTS = {
     "WindowSampler": "surgeme.store.buffer",
     "WindowStorage": "surgeme.store.buffer",
-    "dequantise": "surgeme.store.buffer",
     "make_buffer": "surgeme.store.buffer",
     "to_device": "surgeme.store.buffer",
     "TrialCache": "surgeme.store.cache",
@@ -34,6 +34,8 @@ _EXPORTS = {
     "STRIDE": "surgeme.store.format",
     "StoreInfo": "surgeme.store.format",
     "WINDOW_FRAMES": "surgeme.store.format",
+    "dequantise": "surgeme.store.quantise",
+    "dequantise_into": "surgeme.store.quantise",
     "read_stats": "surgeme.store.stats",
     "trials_stats": "surgeme.store.stats",
     "Store": "surgeme.store.store",

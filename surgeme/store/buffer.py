@@ -32,7 +32,8 @@ from torchrl.data.replay_buffers.samplers import Sampler
 from torchrl.data.replay_buffers.storages import Storage
 
 from surgeme.store.cache import TrialCache
-from surgeme.store.format import FLOW_OFFSET, FLOW_SCALE, N_FIELDS, OFFSETS, STRIDE
+from surgeme.store.format import N_FIELDS, OFFSETS, STRIDE
+from surgeme.store.quantise import CENTRE_BIT, dequantise
 from surgeme.vocabulary import UNLABELLED
 
 
@@ -65,7 +66,9 @@ class WindowStorage(Storage):
         self.pin_memory = pin_memory
         self.slots: list[torch.Tensor | None] = [None] * slots
         self._next_slot = 0
-        self._flow_shape = (2 * len(cache.cameras), *cache.frame_size)
+        width, height = cache.frame_size
+        self._hw = (height, width)
+        self._flow_shape = (2 * len(cache.cameras), *self._hw)
 
     def _flow_output(self, n: int) -> torch.Tensor:
         """Where a batch's flow goes: a fresh tensor, or the next of the reused slots."""
@@ -105,7 +108,7 @@ class WindowStorage(Storage):
             "gesture": self.gesture_code[index],
         }
         if self.cache.image is not None:
-            image = np.empty((len(rows), N_FIELDS, len(self.cache.cameras), *self.cache.frame_size), np.uint8)
+            image = np.empty((len(rows), N_FIELDS, len(self.cache.cameras), *self._hw), np.uint8)
             for i, row in enumerate(rows):
                 packs = self.cache.image[self.position[row]]
                 first = int(self.first_field[row])
@@ -266,16 +269,6 @@ def make_buffer(
         collate_fn=_identity,
         prefetch=1 if prefetch else None,
     )
-
-
-CENTRE_BIT = np.uint16(FLOW_OFFSET)
-"""``q ^ 0x8000`` read as int16 is ``q - 32768``: the store's offset taken off in the copy, free."""
-assert FLOW_OFFSET == 0x8000, "the centring trick needs the offset to be the top bit"
-
-
-def dequantise(flow: torch.Tensor) -> torch.Tensor:
-    """A batch's centred int16 flow -> float32 pixels. Call it after moving the batch to its device."""
-    return flow.to(torch.float32).mul_(1 / FLOW_SCALE)  # 1/64: exact
 
 
 def to_device(batch: TensorDict, device: torch.device | str) -> TensorDict:

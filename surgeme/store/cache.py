@@ -77,8 +77,9 @@ class TrialCache:
 
     @property
     def frame_size(self) -> tuple[int, int]:
-        """(height, width) of the cached flow."""
-        return self.flow[0][0].shape[-2:]
+        """(width, height) of the cached flow."""
+        height, width = self.flow[0][0].shape[-2:]
+        return width, height
 
     @property
     def nbytes(self) -> int:

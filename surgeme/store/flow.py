@@ -1,19 +1,9 @@
-"""The store's optical flow: how a field is computed from two frames, and how it is quantised.
+"""The store's optical flow: how a field is computed from two frames.
 
 Ingest computes every stored field this way, and the online recogniser computes its fields the same way
 from the frames it is fed: each frame is resized to the flow size by area averaging and made grayscale
 (``flow_gray``), and the flow between consecutive frames comes from the algorithm and parameters the
-store records (``flow_function``).
-
-Quantisation (the store's ``/camera/<cam>/flow`` topic): ``u16 = clip(round(FLOW_SCALE * flow) +
-FLOW_OFFSET, 0, 65535)`` with ``FLOW_SCALE = 64`` and ``FLOW_OFFSET = 32768`` (``surgeme.store.format``).
-Steps of 1/64 px give a worst rounding error of 1/128 px, well inside the 1/64 px bound a learner can
-ignore (real JIGSAWS motion is about a pixel a frame, 99th percentile under 3.5 px). The range is
-[-512, +511.98] px; anything beyond is clipped, which at a stored size of 320x240 means motion larger
-than the image itself, i.e. a failed flow estimate rather than data worth keeping. uint16 rather than
-float16 because the quantised field compresses about 6x with zstd while float16's noisy low bits do not.
-The u plane lies above the v plane in one ``16UC1`` image (width W, height 2H) because Foxglove's
-RawImage has no two-channel float encoding.
+store records (``flow_function``). How a field is stored is ``surgeme.store.quantise``.
 """
 
 from __future__ import annotations
@@ -25,7 +15,6 @@ import cv2
 import numpy as np
 
 from surgeme.errors import SurgemeError
-from surgeme.store.format import FLOW_OFFSET, FLOW_SCALE
 
 FlowFunction = Callable[[np.ndarray, np.ndarray], np.ndarray]
 """``compute(prev_gray, next_gray) -> (H, W, 2) float32``."""
@@ -88,19 +77,6 @@ def flow_function(algorithm: str, params: dict[str, Any]) -> FlowFunction:
 def flow_settings(algorithm: str, params: dict[str, Any], width: int, height: int) -> dict[str, Any]:
     """A store's flow as one record: ``algorithm``, ``params``, ``width``, ``height``."""
     return {"algorithm": algorithm, "params": params, "width": width, "height": height}
-
-
-def quantise_flow(flow: np.ndarray) -> np.ndarray:
-    """(H, W, 2) float flow -> (2H, W) uint16, u plane above v plane (see the module docstring)."""
-    height, width = flow.shape[:2]
-    planes = np.empty((2, height, width), np.float32)
-    planes[0] = flow[..., 0]
-    planes[1] = flow[..., 1]
-    planes *= FLOW_SCALE
-    # floor(x + 0.5) on values made non-negative by the offset: round half up, one vectorised pass.
-    planes += FLOW_OFFSET + 0.5
-    np.clip(planes, 0, 65535, out=planes)
-    return planes.astype(np.uint16).reshape(2 * height, width)
 
 
 def resize(image: np.ndarray, size: tuple[int, int]) -> np.ndarray:

@@ -30,6 +30,7 @@ from surgeme.store.format import (
     image_topic,
     kinematics_row,
 )
+from surgeme.store.quantise import dequantise_flow
 
 REINGEST = "run surgeme ingest again to rewrite it"
 
@@ -96,14 +97,6 @@ def read_kinematics(path: Path | str) -> np.ndarray:
         if not rows:
             raise ValueError(f"no {TOPIC_KINEMATICS} messages")
     return np.stack(rows)
-
-
-def dequantise_flow(quantised: np.ndarray) -> np.ndarray:
-    """Stored flow (2, H, W) uint16 -> flow in pixels, (2, H, W) float32."""
-    planes = quantised.astype(np.float32)
-    planes -= FLOW_OFFSET
-    planes /= FLOW_SCALE
-    return planes
 
 
 def iter_quantised_flow(
