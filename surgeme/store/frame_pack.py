@@ -87,6 +87,13 @@ class FramePack:
     def __len__(self) -> int:
         return self.count
 
+    def __getstate__(self) -> dict:
+        """A pack travels (to a DataLoader worker process, say) as its path and is mapped again there."""
+        return {"path": self.path}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__init__(state["path"])
+
     def read(self, index: int) -> np.ndarray:
         """Array ``index``, decompressed (read-only: a view of the decompressed bytes)."""
         begin, end = int(self._offsets[index]), int(self._offsets[index + 1])
