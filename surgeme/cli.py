@@ -36,6 +36,7 @@ COMMANDS: dict[str, str] = {
     "summary": "surgeme.ingest.summary",
     "ingest": "surgeme.ingest.command",
     "inspect": "surgeme.store.inspect",
+    "export": "surgeme.export.command",
     "train": "surgeme.learners.train_command",
     "embed": "surgeme.learners.embed_command",
     "evaluate": "surgeme.evaluation.command",

@@ -9,7 +9,7 @@ from pathlib import Path
 import surgeme
 
 PACKAGE = Path(surgeme.__file__).parent
-DOWNSTREAM_OF_INGEST = ("store", "learners", "evaluation", "segmentation", "experiment")
+DOWNSTREAM_OF_INGEST = ("store", "learners", "evaluation", "segmentation", "experiment", "export")
 """Stages that read the store, never the JIGSAWS tree: none of them may import ``surgeme.ingest``."""
 
 
