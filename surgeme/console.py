@@ -11,12 +11,13 @@ means a stopped job. Log lines written while a bar is shown go above it (tqdm's 
 
 from __future__ import annotations
 
+import itertools
 import logging
 import sys
 import threading
 import time
 import weakref
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from types import TracebackType
 
@@ -86,9 +87,20 @@ def _interactive() -> bool:
 class Progress:
     """A counter shown as a tqdm bar on a terminal, as a line every ``LOG_EVERY_S`` s otherwise."""
 
-    def __init__(self, total: int | None, desc: str, unit: str = "it", *, enabled: bool = True) -> None:
+    def __init__(
+        self,
+        total: int | None,
+        desc: str,
+        unit: str = "it",
+        *,
+        enabled: bool = True,
+        weights: Sequence[float] | None = None,
+    ) -> None:
         self.total, self.desc, self.unit = total, desc, unit
         self.count = 0
+        # The work done after each item, when items cost unequal time: the time left is then the work
+        # left at the rate of work so far, not the items left at the rate of items.
+        self._work = None if weights is None else [0.0, *itertools.accumulate(map(float, weights))]
         self.postfix = ""
         self._started = self._last = time.monotonic()
         self._bar = None
@@ -141,19 +153,35 @@ class Progress:
         name, which the log line's prefix already gives (``surgeme synth: 3/10 trials ...``)."""
         elapsed = max(time.monotonic() - self._started, 1e-9)
         rate = self.count / elapsed
-        done = f"{self.count}/{self.total}" if self.total is not None else f"{self.count}"
+        done = self._done()
         left = ""
-        if self.total is not None and rate > 0:
+        if self._work is not None and 0 < self.count < len(self._work):
+            done_work = self._work[self.count]
+            if done_work > 0:
+                left = f", {duration((self._work[-1] - done_work) * elapsed / done_work)} left"
+        elif self.total is not None and rate > 0:
             left = f", {duration((self.total - self.count) / rate)} left"
         extra = f", {self.postfix}" if self.postfix else ""
         desc = "" if self.desc == _state["command"] else f"{self.desc}: "
         return f"{desc}{done} {self.unit} ({rate:.3g} {self.unit}/s{left}{extra})"
 
+    def _done(self) -> str:
+        return f"{self.count}/{self.total}" if self.total is not None else f"{self.count}"
+
     def close(self) -> None:
-        """Remove the bar, or stop the heartbeat (waiting for its thread to end)."""
+        """Remove the bar, or stop the heartbeat (waiting for its thread to end); in a batch log, a last
+        line with the count and the time taken when the step lasted long enough to have had a line."""
         if self._bar is not None:
             self._bar.close()
             self._bar = None
+        elif self._enabled and not self._stop.is_set():
+            elapsed = time.monotonic() - self._started
+            if elapsed >= LOG_EVERY_S:
+                desc = "" if self.desc == _state["command"] else f"{self.desc}: "
+                logging.getLogger(LOGGER).info(
+                    f"{time.strftime('%Y-%m-%d %H:%M:%S')} {desc}{self._done()} {self.unit} done in "
+                    f"{duration(elapsed)}"
+                )
         self._stop.set()
         if self._heartbeat is not None and self._heartbeat is not threading.current_thread():
             self._heartbeat.join()
@@ -191,9 +219,17 @@ def close_progress() -> None:
         shown.close()
 
 
-def progress(total: int | None, desc: str, unit: str = "it", *, enabled: bool = True) -> Progress:
-    """A new ``Progress``; ``enabled=False`` (a library caller's ``progress=False``) shows nothing."""
-    return Progress(total, desc, unit, enabled=enabled)
+def progress(
+    total: int | None,
+    desc: str,
+    unit: str = "it",
+    *,
+    enabled: bool = True,
+    weights: Sequence[float] | None = None,
+) -> Progress:
+    """A new ``Progress``; ``enabled=False`` (a library caller's ``progress=False``) shows nothing;
+    ``weights``: each item's relative cost, in the order the items finish (the time left follows them)."""
+    return Progress(total, desc, unit, enabled=enabled, weights=weights)
 
 
 def track(items, desc: str, unit: str = "it", *, enabled: bool = True) -> Iterator:

@@ -191,3 +191,16 @@ def test_a_step_of_its_own_name_keeps_it_and_an_unclosed_counter_is_stopped(
     shown.update()
     time.sleep(0.1)
     assert capsys.readouterr().err == ""
+
+
+def test_the_time_left_follows_the_items_weights(batch_log) -> None:
+    """Three fits, the last eight times the cost of each of the first two: after two in 10 s, 40 s are
+    left (the count alone would say 5 s)."""
+    with console.progress(3, "evaluate", "fits", weights=[1, 1, 8]) as weighted:
+        weighted.update(2)
+        weighted._started -= 10
+        assert "40 s left" in weighted.line()
+    with console.progress(3, "evaluate", "fits") as plain:
+        plain.update(2)
+        plain._started -= 10
+        assert "5 s left" in plain.line()

@@ -430,7 +430,12 @@ def _fit_all(
     plans: list[_Plan], folds: list[tuple[int, Split]], jobs: int, params: dict, progress: bool
 ) -> list[np.ndarray | str]:
     """Fit every fold: in this process for one job, else over ``jobs`` worker processes (joblib)."""
-    with show_progress(len(folds), "evaluate", "fits", enabled=progress) as bar:
+    # A fit's time grows with its training rows, features and classes (XGBoost grows a tree per class).
+    weights = [
+        len(split.train) * plans[i].features.shape[1] * len(np.unique(plans[i].labels[split.train]))
+        for i, split in folds
+    ]
+    with show_progress(len(folds), "evaluate", "fits", enabled=progress, weights=weights) as bar:
         if jobs <= 1 or len(folds) < 2:
             out = []
             for i, split in folds:

@@ -228,10 +228,7 @@ def _open_cache(
 def resolve_settings(store: Store, settings: TrainSettings) -> TrainSettings:
     """The settings with the store's tasks (when all are meant) and its flow size (when the store's is)."""
     tasks = tuple(store.select_tasks(settings.tasks))
-    size = settings.size
-    if size is None:
-        trials = store.trials[store.trials["task"].isin(tasks)]
-        size = (int(trials["width"].min()), int(trials["height"].min()))
+    size = settings.size if settings.size is not None else store_size(store, tasks)
     return dataclasses.replace(settings, tasks=tasks, size=size)
 
 
