@@ -154,6 +154,24 @@ def flag_type(settings: type, name: str) -> Callable[[str], Any]:
     raise TypeError(f"{settings.__name__}.{name} has no flag that parses a word")
 
 
+def word_value(settings: type, name: str, word: str) -> Any:
+    """The value one word given to field ``name``'s flag stands for, exactly as the command line takes it
+    (a size ``"80x60"``, ``"store"`` for None, ``"both"`` for two cameras, a comma list), for files
+    that name settings as the flags do (an experiment plan). ValueError for a word the flag refuses."""
+    for flag in _flags(settings):
+        if ".".join(flag.path) != name:
+            continue
+        choices = flag.choices
+        if choices is not None and word not in choices:
+            raise ValueError(f"expected one of {', '.join(choices)}, not {word!r}")
+        try:
+            parsed = flag.parse(word) if flag.parse is not None else word
+        except argparse.ArgumentTypeError as error:
+            raise ValueError(str(error)) from None
+        return flag.value(parsed)
+    raise TypeError(f"{settings.__name__}.{name} has no flag")
+
+
 def _add(parser: argparse.ArgumentParser, flag: _Flag, default: Any) -> None:
     metadata = flag.metadata
     common: dict[str, Any] = {"dest": flag.dest, "help": metadata["help"]}

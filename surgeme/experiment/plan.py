@@ -23,11 +23,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from surgeme.arguments import parse_size
 from surgeme.errors import SurgemeError
 from surgeme.evaluation.settings import EvaluateSettings
 from surgeme.learners.settings import TrainSettings
-from surgeme.vocabulary import CAMERA_CHOICES
+from surgeme.options import word_value
 
 NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
 NOT_A_RECIPE_SETTING = ("tasks", "val_surgeons", "exclude_surgeons")
@@ -49,16 +48,15 @@ class Plan:
     evaluate: EvaluateSettings
 
 
-def _value(path: Path, where: str, key: str, field: dataclasses.Field, value: Any) -> Any:
-    """A TOML value as the setting's type; SurgemeError naming the file and the key otherwise."""
-    default = field.default
+def _value(path: Path, where: str, cls: type, field: dataclasses.Field, value: Any) -> Any:
+    """A TOML value as the setting's type (text as its flag takes it); SurgemeError naming the file and
+    the key otherwise."""
+    default, key = field.default, field.name
     try:
-        if key == "size":
-            if value == "store":
-                return None
-            return parse_size(value) if isinstance(value, str) else (int(value[0]), int(value[1]))
-        if key == "cameras":
-            return CAMERA_CHOICES[value] if isinstance(value, str) else tuple(value)
+        if isinstance(value, str) and not isinstance(default, str) and "help" in field.metadata:
+            return word_value(cls, key, value)  # a size, a camera choice, a comma list: as its flag
+        if key == "size" and isinstance(value, list):
+            return int(value[0]), int(value[1])
         if isinstance(default, bool):
             if not isinstance(value, bool):
                 raise TypeError("expected true or false")
@@ -86,7 +84,7 @@ def _settings(path: Path, where: str, table: dict, cls: type, skip: tuple[str, .
         if key not in fields or key in skip:
             known = ", ".join(sorted(k.replace("_", "-") for k in fields if k not in skip))
             raise SurgemeError(f"{path}: {where}: unknown setting {raw!r} (expected one of {known})")
-        values[key] = _value(path, where, key, fields[key], value)
+        values[key] = _value(path, where, cls, fields[key], value)
     return values
 
 
