@@ -104,49 +104,47 @@ def to_markdown(blocks: list[Block]) -> str:
     return "\n".join(lines)
 
 
-# A wide table scrolls inside its own box, never the page; numbers stay on one line, right-aligned, and
-# long text (a skip reason, a path) keeps a readable width instead of one word a line.
+# A table fits an 800 px window: text cells wrap, also after "_", "/" and "," (a task name or a path need
+# not set a column's width), and share the width by their length; numbers stay on one line, right-aligned;
+# a table of many columns takes a smaller font. Only a word wider than the window scrolls, inside the
+# table's own box, never the page.
 STYLE = (
     "body{font-family:system-ui,sans-serif;max-width:1200px;margin:2em auto;padding:0 1em;color:#222;"
     "line-height:1.4}h1,h2,h3,p,li,figcaption{overflow-wrap:anywhere}"
     "nav{background:#f7f7f7;border:1px solid #ddd;padding:0.5em 1em;margin:1em 0}nav ul{margin:0.3em 0}"
-    ".table{overflow-x:auto;margin:1em 0}table{border-collapse:collapse;font-size:0.9em}"
-    "th,td{border:1px solid #ccc;padding:0.3em 0.6em;text-align:left;vertical-align:top}"
+    ".table{overflow-x:auto;margin:1em 0}table{border-collapse:collapse;font-size:0.85em}"
+    "table.wide{font-size:0.75em}.wide th,.wide td{padding:0.25em 0.35em}"
+    "th,td{border:1px solid #ccc;padding:0.3em 0.5em;text-align:left;vertical-align:top}"
     "th{background:#f3f3f3}.num{text-align:right;font-variant-numeric:tabular-nums}td.num{white-space:nowrap}"
-    "td.long{min-width:20em}"
     "figure{margin:1.5em 0}img{max-width:100%;height:auto}figcaption{color:#555;font-size:0.9em}"
 )
 NUMBER = re.compile(r"—|[-+]?\d+(\.\d+)?( ± \d+(\.\d+)?)?")
 """A numeric cell: a count, a value, a mean ± std, or "—" where there is none."""
-LONG_TEXT = 30
-"""Characters from which a text cell gets the width of a short paragraph."""
+WIDE = 8
+"""Columns from which a table takes the smaller font."""
+_BREAK = re.compile(r"(?<=[_/,])(?=\S)")
+"""Where a text cell may break inside a word: after an underscore, a slash or a comma."""
 
 
-def _cell_html(tag: str, text: str, kind: str) -> str:
-    attributes = f" class='{kind}'" if kind else ""
-    return f"<{tag}{attributes}>{html.escape(text)}</{tag}>"
-
-
-def _kind(text: str) -> str:
-    if NUMBER.fullmatch(text):
-        return "num"
-    return "long" if len(text) >= LONG_TEXT else ""
+def _cell_html(tag: str, text: str, number: bool) -> str:
+    if number:
+        return f"<{tag} class='num'>{html.escape(text)}</{tag}>"
+    return f"<{tag}>{_BREAK.sub('<wbr>', html.escape(text))}</{tag}>"
 
 
 def _table_html(table: Table) -> str:
-    """The table in a box that scrolls sideways; a column mostly of numbers gets a right-aligned header."""
-    kinds = [[_kind(c) for c in row] for row in table.rows]
-    mostly_numbers = [
-        2 * sum(row[i] == "num" for row in kinds) > len(kinds) for i in range(len(table.header))
-    ]
-    header = "".join(
-        _cell_html("th", h, "num" if n else "") for h, n in zip(table.header, mostly_numbers, strict=True)
-    )
+    """The table in its box; a column mostly of numbers gets a right-aligned header."""
+    numbers = [[bool(NUMBER.fullmatch(c)) for c in row] for row in table.rows]
+    mostly_numbers = [2 * sum(row[i] for row in numbers) > len(numbers) for i in range(len(table.header))]
+    header = "".join(_cell_html("th", h, n) for h, n in zip(table.header, mostly_numbers, strict=True))
     body = "".join(
-        "<tr>" + "".join(_cell_html("td", c, k) for c, k in zip(row, row_kinds, strict=True)) + "</tr>"
-        for row, row_kinds in zip(table.rows, kinds, strict=True)
+        "<tr>" + "".join(_cell_html("td", c, n) for c, n in zip(row, row_numbers, strict=True)) + "</tr>"
+        for row, row_numbers in zip(table.rows, numbers, strict=True)
     )
-    return f"<div class='table'><table><thead><tr>{header}</tr></thead><tbody>{body}</tbody></table></div>"
+    wide = " class='wide'" if len(table.header) >= WIDE else ""
+    return (
+        f"<div class='table'><table{wide}><thead><tr>{header}</tr></thead><tbody>{body}</tbody></table></div>"
+    )
 
 
 def to_html(blocks: list[Block], root: Path, title: str = "surgeme evaluation") -> str:

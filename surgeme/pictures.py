@@ -1,5 +1,6 @@
-"""What every picture shares: one fixed colour per gesture and skill, the JIGSAWS order of labels, and
-PNGs written without pyplot's global state.
+"""What every picture shares: one fixed colour per gesture and skill, the JIGSAWS order of labels, PNGs
+written without pyplot's global state at one resolution, and the font size that stays readable when a
+report shows a picture in an 800 px wide window.
 
 Every gesture and every skill has one fixed colour (``LABEL_COLOURS``), in every UMAP picture and every
 segmentation timeline, so that G3 is the same green wherever it appears, whichever labels a picture
@@ -55,8 +56,25 @@ def label_order(values: np.ndarray | list) -> list[str]:
     return sorted({str(v) for v in values}, key=lambda v: (known.get(v, len(known)), v))
 
 
+DPI = 110
+"""Pixels per inch of every PNG."""
+PAD = 0.1
+"""Inches of margin around what a PNG shows."""
+NARROW_PX = 768
+"""The width a report shows a picture at in an 800 px wide browser window (the page less its margins)."""
+SMALLEST_TEXT_PX = 11
+"""The smallest font size, in screen pixels, that a picture's text may have there."""
+
+
+def readable_points(width: float) -> float:
+    """The font size in points of text at least ``SMALLEST_TEXT_PX`` high in the PNG of a figure ``width``
+    inches wide, shown at its own size or, where it is wider than ``NARROW_PX``, shrunk to that width."""
+    pixels_per_inch = min(DPI, NARROW_PX / (width + 2 * PAD))
+    return SMALLEST_TEXT_PX * 72 / pixels_per_inch
+
+
 def save_png(figure: Figure, path: Path) -> Path:
     """PNG through a bare ``Figure`` (Agg canvas): no pyplot state, no global backend switch."""
     buffer = io.BytesIO()
-    figure.savefig(buffer, format="png", dpi=110, bbox_inches="tight")
+    figure.savefig(buffer, format="png", dpi=DPI, bbox_inches="tight", pad_inches=PAD)
     return write_atomic(path, buffer.getvalue())

@@ -1,13 +1,16 @@
 """The report page as a person sees it, in a real headless browser (Debian's Chromium driven by Playwright).
 
-Every figure loads, an 800 px wide window never scrolls sideways, numbers are right-aligned on one line,
-skip reasons have their own column, a table of contents links every section, and each figure sits in
-the section of the table it illustrates. The browser tests skip, saying why, where Chromium or the
-``playwright`` package is missing; the tests of the report's text run everywhere.
+Every figure loads, an 800 px wide window never scrolls sideways and no table scrolls inside its box,
+the page names no absolute path, the UMAP legends are readable there, numbers are right-aligned on one
+line, skip reasons have their own column, a table of contents links every section, and each figure sits
+in the section of the table it illustrates. The browser tests skip, saying why, where Chromium or the
+``playwright`` package is missing, and fail instead where ``SURGEME_REQUIRE_BROWSER`` is set (as CI
+sets it); the tests of the report's text and pictures run everywhere.
 """
 
 from __future__ import annotations
 
+import os
 import re
 import shutil
 from collections.abc import Iterator
@@ -17,11 +20,15 @@ from typing import Any
 import numpy as np
 import pandas as pd
 import pytest
+from matplotlib.figure import Figure
+from matplotlib.image import imread
 
-from surgeme.evaluation.report import transfer_table
+from surgeme.evaluation.figures import umap_picture
+from surgeme.evaluation.report import short_names, transfer_table
 from surgeme.evaluation.run import evaluate
 from surgeme.evaluation.settings import EvaluateSettings
-from surgeme.vocabulary import TASK_SHORT
+from surgeme.pictures import DPI, NARROW_PX, SMALLEST_TEXT_PX, save_png
+from surgeme.vocabulary import GESTURES, TASK_SHORT
 from tests.test_evaluation_run import FAST, fabricate
 
 CHROMIUM = shutil.which("chromium")
@@ -39,6 +46,8 @@ WIDTH = 800
 NUMBER = re.compile(r"—|[-+]?\d+(\.\d+)?( ± \d+(\.\d+)?)?")
 ONE_SKILL = "only one skill class (E) among 24 labelled windows"
 TRANSFER = "Suturing (SU) → Knot_Tying (KT)"
+INPUTS = ["learned.parquet", "epoch10.parquet", "epoch20.parquet", "one.parquet"]
+"""The report's Input column: the tables' names, as they lie in one folder."""
 
 
 def task_label(task: str) -> str:
@@ -92,7 +101,7 @@ def test_the_markdown_has_the_contents_the_note_column_and_figures_in_their_sect
     assert [text for text, _ in links] == sections and "Figures" not in sections
     assert ("Skill (N/I/E) per task", "skill-nie-per-task") in links  # the anchor GitHub gives it
     assert markdown.index("- [") < markdown.index("## ")
-    metrics_skipped = "| — " * 7  # folds, majority and the five metrics
+    metrics_skipped = "| — " * 3  # folds, majority and accuracy
     assert f"| 24 {metrics_skipped}| {ONE_SKILL} |" in markdown
     assert "skipped:" not in markdown.split("## Every result")[1].split("## Skipped and warnings")[0]
     by_section = {s.split("\n", 1)[0]: s for s in markdown.split("\n## ")}
@@ -101,14 +110,63 @@ def test_the_markdown_has_the_contents_the_note_column_and_figures_in_their_sect
         assert f"]({figure['path']})" in by_section[section]
 
 
+def test_inputs_are_named_relative_to_their_common_folder(report):
+    out, results = report
+    inputs = [i["path"] for i in results["inputs"]]
+    assert all(Path(p).is_absolute() for p in inputs)  # as given, in results.json
+    assert short_names(inputs) == INPUTS
+    markdown = (out / "report.md").read_text()
+    assert all(f"| {name} | " in markdown for name in INPUTS)
+    assert str(out.parent) not in markdown
+    # Tables of one name in two folders stay apart; a store's kinematics keep their note.
+    paths = ["/data/a/embeddings.parquet", "/data/b/embeddings.parquet", "/data/store (kinematics)"]
+    assert short_names(paths) == ["a/embeddings.parquet", "b/embeddings.parquet", "store (kinematics)"]
+    assert short_names(["runs/x.parquet", os.path.abspath("runs/y/z.parquet")]) == [
+        "x.parquet",
+        "y/z.parquet",
+    ]
+
+
+def umap_of(colourings: int) -> Figure:
+    """A UMAP picture of ``colourings`` colourings, each of every gesture and unlabelled windows."""
+    rng = np.random.default_rng(0)
+    labels = {f"labels {n}": rng.choice([*GESTURES, ""], 200) for n in range(colourings)}
+    return umap_picture(rng.normal(size=(200, 2)), labels, "a title")
+
+
+def legend_points(figure: Figure) -> float:
+    """The font size in points of every legend entry of ``figure``."""
+    sizes = {text.get_fontsize() for axis in figure.axes for text in axis.get_legend().get_texts()}
+    assert len(sizes) == 1
+    return sizes.pop()
+
+
+@pytest.mark.parametrize("colourings", [1, 2, 3])
+def test_umap_legends_are_readable_in_an_800_px_window(colourings, tmp_path):
+    figure = umap_of(colourings)
+    png = save_png(figure, tmp_path / "umap.png")
+    shown = min(1.0, NARROW_PX / imread(png).shape[1])  # a picture wider than the page is shrunk to it
+    assert legend_points(figure) / 72 * DPI * shown >= SMALLEST_TEXT_PX
+
+
 # --- the page in a browser -----------------------------------------------------------------------
+
+
+def cannot_run(reason: str) -> None:
+    """Skip a browser test, or fail it where ``SURGEME_REQUIRE_BROWSER`` is set (CI sets it)."""
+    if os.environ.get("SURGEME_REQUIRE_BROWSER"):
+        pytest.fail(f"SURGEME_REQUIRE_BROWSER is set but the browser tests cannot run: {reason}")
+    pytest.skip(reason)
 
 
 @pytest.fixture(scope="module")
 def page(report: tuple[Path, dict]) -> Iterator[Any]:
     if CHROMIUM is None:
-        pytest.skip("no Chromium on PATH (Debian: apt-get install chromium)")
-    sync_api = pytest.importorskip("playwright.sync_api", reason="the playwright package is not installed")
+        cannot_run("no Chromium on PATH (Debian: apt-get install chromium)")
+    try:
+        from playwright import sync_api
+    except ImportError:
+        cannot_run("the playwright package is not installed")
     out, _ = report
     with sync_api.sync_playwright() as playwright:
         browser = playwright.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
@@ -125,16 +183,35 @@ def test_every_figure_loads(page, report):
     assert all(complete and width > 0 for complete, width in images)
 
 
-def test_an_800_px_window_never_scrolls_sideways(page):
+def test_an_800_px_window_never_scrolls_sideways_nor_does_any_table(page, report):
+    out, _ = report
     assert page.evaluate("document.documentElement.scrollWidth") <= WIDTH
-    # The table of every result is wider than the window: it scrolls inside its own box instead.
-    box = page.evaluate(
-        """() => {
-            const box = document.querySelector('#every-result ~ .table');
-            return [box.scrollWidth, box.clientWidth, getComputedStyle(box).overflowX];
-        }"""
+    boxes = page.eval_on_selector_all(
+        ".table", "all => all.map(b => [b.scrollWidth, b.clientWidth, b.querySelector('table').offsetWidth])"
     )
-    assert box[0] > box[1] and box[2] == "auto"
+    assert len(boxes) == (out / "report.md").read_text().count("\n|---|")
+    wider = [box for box in boxes if max(box[0], box[2]) > box[1]]
+    assert not wider, f"{len(wider)} of {len(boxes)} tables scroll at {WIDTH} px: {wider}"
+
+
+def test_the_page_names_no_absolute_path(page, report):
+    out, _ = report
+    text = page.inner_text("body")
+    assert str(out.parent) not in text and not re.search(r"(^|[\s(])/\w", text)
+    inputs = page.evaluate(
+        "[...document.querySelector('.table table').tBodies[0].rows].map(r => r.cells[0].textContent)"
+    )
+    assert inputs == INPUTS
+
+
+def test_umap_legends_are_readable_on_the_page(page, report):
+    _, results = report
+    shown = page.eval_on_selector_all(
+        "img[alt^='UMAP']", "all => all.map(i => i.getBoundingClientRect().width / i.naturalWidth)"
+    )
+    assert len(shown) == sum(f["kind"] == "umap" for f in results["figures"]) == 3
+    points = legend_points(umap_of(2))  # the report's: coloured by gesture and by skill
+    assert all(points / 72 * DPI * scale >= SMALLEST_TEXT_PX for scale in shown), (points, shown)
 
 
 def test_numbers_are_right_aligned_and_on_one_line(page):

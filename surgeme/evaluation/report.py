@@ -8,6 +8,7 @@ run's section, a segment folder's timelines in its section (``surgeme.segmentati
 from __future__ import annotations
 
 import math
+import os
 from pathlib import Path
 
 from surgeme.document import (
@@ -30,7 +31,6 @@ from surgeme.vocabulary import PROTOCOL_NAMES, TASKS
 
 PROTOCOL_HEADERS = {"random": "Random 75/25", "louo": "LOUO", "loso": "LOSO"}
 METRIC_HEADERS = {
-    "accuracy": "Acc.",
     "precision_weighted": "P (w)",
     "recall_weighted": "R (w)",
     "f1_weighted": "F1 (w)",
@@ -114,7 +114,7 @@ def in_task_table(results: list[dict], target: str, protocols: list[str]) -> Tab
             rows.append(
                 [task_label(task), _representation(key), encoder, _windows(by_protocol), *cells, published]
             )
-    header = ["Task", "Representation", "Encoder trained on", "Windows"]
+    header = ["Task", "Features", "Encoder trained on", "Windows"]
     return Table([*header, *(PROTOCOL_HEADERS[p] for p in protocols), "Paper (random)"], rows)
 
 
@@ -134,7 +134,7 @@ def transfer_table(results: list[dict], protocols: list[str]) -> Table:
         for key, by_protocol in found.get((source, target), []):
             cells = [_cell(by_protocol.get(p)) for p in protocols]
             rows.append([label, _representation(key), _windows(by_protocol), *cells, published])
-    header = ["Encoder task → evaluated task", "Representation", "Windows"]
+    header = ["Encoder task → evaluated task", "Features", "Windows"]
     return Table([*header, *(PROTOCOL_HEADERS[p] for p in protocols), "Paper (random)"], rows)
 
 
@@ -146,19 +146,40 @@ def _folds_note(result: dict) -> str:
     return f"{skipped} of {result['n_folds'] + skipped} folds skipped: {reasons}"
 
 
+RESULT_HEADER = ["Features", "Encoder", "Task", "Target", "Protocol"]
+"""The columns that name a result in the tables of every result."""
+
+
+def _result(r: dict) -> list[str]:
+    return [_representation(_key(r)), r["encoder_tasks"] or "—", r["task"], r["target"], r["protocol"]]
+
+
 def all_results_table(results: list[dict]) -> Table:
-    """One row per result: numbers or "—" in the metric columns, why a result or a fold is missing in Note."""
+    """One row per result: its windows, folds, majority floor and accuracy, or "—" and in Note why the
+    result is missing; Note also says why folds are missing."""
     rows = []
     for r in results:
-        head = [_representation(_key(r)), r["encoder_tasks"] or "—", r["task"], r["target"], r["protocol"]]
         if r["status"] != "ok":
-            rows.append([*head, str(r["n_windows"]), "—", "—", *["—" for _ in METRICS], r["reason"]])
+            rows.append([*_result(r), str(r["n_windows"]), "—", "—", "—", r["reason"]])
             continue
-        metrics = [_cell(r, m) for m in METRICS]
         majority = f"{r['majority_accuracy']:.3f}"
-        rows.append([*head, str(r["n_windows"]), str(r["n_folds"]), majority, *metrics, _folds_note(r)])
-    header = ["Representation", "Encoder", "Task", "Target", "Protocol", "Windows", "Folds", "Majority acc."]
-    return Table([*header, *(METRIC_HEADERS[m] for m in METRICS), "Note"], rows)
+        rows.append([*_result(r), str(r["n_windows"]), str(r["n_folds"]), majority, _cell(r), _folds_note(r)])
+    return Table([*RESULT_HEADER, "Windows", "Folds", "Majority acc.", "Acc.", "Note"], rows)
+
+
+def scores_table(results: list[dict]) -> Table:
+    """Every measured result's precision, recall and F1 (its accuracy is in ``all_results_table``)."""
+    scores = [m for m in METRICS if m != "accuracy"]
+    rows = [[*_result(r), *(_cell(r, m) for m in scores)] for r in results if r["status"] == "ok"]
+    return Table([*RESULT_HEADER, *(METRIC_HEADERS[m] for m in scores)], rows)
+
+
+def short_names(paths: list[str]) -> list[str]:
+    """Each input path relative to the inputs' common folder: as unique as the paths, and short (the
+    file's name where every input lies in one folder). ``results.json`` keeps the paths as given."""
+    absolute = [os.path.abspath(p) for p in paths]
+    common = os.path.commonpath([os.path.dirname(p) for p in absolute]) if absolute else ""
+    return [os.path.relpath(p, common) for p in absolute]
 
 
 def umap_blocks(figures: list[dict]) -> list[Block]:
@@ -195,6 +216,8 @@ def blocks_of(results: dict) -> list[Block]:
     measured = results["results"]
     names = ", ".join(f"{PROTOCOL_HEADERS[p]} = {PROTOCOL_NAMES[p]}" for p in protocols)
     classifier = settings["classifier"]
+    inputs = results["inputs"]
+    input_names = short_names([i["path"] for i in inputs])
     blocks: list[Block] = [
         Heading("surgeme evaluation", 1),
         Paragraph(
@@ -205,7 +228,7 @@ def blocks_of(results: dict) -> list[Block]:
         ),
         Table(
             ["Input", "Windows", "Dimensions"],
-            [[i["path"], str(i["rows"]), str(i["dim"])] for i in results["inputs"]],
+            [[name, str(i["rows"]), str(i["dim"])] for name, i in zip(input_names, inputs, strict=True)],
         ),
         Heading("What each protocol measures"),
         Paragraph(LEAKAGE_NOTE),
@@ -222,11 +245,16 @@ def blocks_of(results: dict) -> list[Block]:
     blocks += [
         Heading("Every result"),
         Paragraph(
-            "Weighted precision, recall and F1 weight classes by their test support; macro F1 averages "
-            "every class present. Majority acc. is the accuracy of always predicting the training "
-            "side's most frequent class: the floor each representation must clear."
+            "Majority acc. is the accuracy of always predicting the training side's most frequent class: "
+            "the floor the features must clear."
         ),
         all_results_table(measured),
+        Heading("Precision, recall and F1", 3),
+        Paragraph(
+            "Weighted precision, recall and F1 weight classes by their test support (so weighted recall "
+            "equals accuracy); macro F1 averages every class present."
+        ),
+        scores_table(measured),
     ]
     if results["warnings"]:
         blocks += [Heading("Skipped and warnings"), Table(["Message"], [[w] for w in results["warnings"]])]
@@ -235,8 +263,8 @@ def blocks_of(results: dict) -> list[Block]:
         blocks += [
             Heading("Learner run"),
             Paragraph(
-                f"{results['run']['path']}: mean squared error per epoch; the decoder learns something "
-                "only where the validation loss is below the trivial predictor's."
+                f"{Path(results['run']['path']).name}: mean squared error per epoch; the decoder learns "
+                "something only where the validation loss is below the trivial predictor's."
             ),
             Table(
                 ["Epoch", "Train", "Validation", "Trivial (validation)"],
