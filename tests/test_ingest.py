@@ -226,10 +226,15 @@ def test_tf_poses_come_from_the_kinematics(store: Path, tree) -> None:
 
 def test_quaternions_match_scipy() -> None:
     rotations = Rotation.random(50, random_state=1)
-    q = quaternions(rotations.as_matrix())
+    noisy = rotations.as_matrix() + np.random.default_rng(0).normal(scale=1e-3, size=(50, 3, 3))
     expected = rotations.as_quat()
     expected *= np.sign(expected[:, 3:])
-    np.testing.assert_allclose(q, expected, atol=1e-9)
+    np.testing.assert_allclose(quaternions(rotations.as_matrix()), expected, atol=1e-9)
+    np.testing.assert_allclose(quaternions(noisy), Rotation.from_matrix(noisy).as_quat(canonical=True))
+    # A damaged row, no rotation at all, still gets its nearest rotation's quaternion (a half turn about
+    # y is nearest to this reflection).
+    damaged = quaternions(np.stack([np.zeros((3, 3)), np.diag([1.0, 2.0, -3.0])]))
+    np.testing.assert_allclose(damaged, [[0, 0, 0, 1], [0, 1, 0, 0]], atol=1e-12)
 
 
 def test_flow_matches_farneback_on_the_source_video(store: Path, tree) -> None:

@@ -15,6 +15,7 @@ from foxglove_schemas_protobuf.CameraCalibration_pb2 import CameraCalibration
 from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
 from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
 from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
+from scipy.spatial.transform import Rotation
 
 from surgeme import rig
 from surgeme.ingest.flow import FlowAlgorithm, SpeedHistogram, flow_preview
@@ -220,27 +221,15 @@ def write_calibration(
 
 
 def quaternions(rotations: np.ndarray) -> np.ndarray:
-    """(n, 3, 3) rotation matrices -> (n, 4) unit quaternions (x, y, z, w), w >= 0.
+    """(n, 3, 3) matrices -> (n, 4) unit quaternions (x, y, z, w), w >= 0, of the nearest rotations.
 
-    Bar-Itzhack's method: the eigenvector of the largest eigenvalue of a symmetric 4x4 matrix built
-    from R. It is exact for orthonormal R and gives the nearest rotation for slightly noisy ones.
+    The recorded matrices are rotations up to noise, but a damaged row may be none at all (a reflection,
+    zeros), which ``Rotation.from_matrix`` refuses: every matrix is first replaced by its nearest rotation
+    (its SVD's, the last axis turned round where the nearest orthogonal matrix would mirror).
     """
-    r = rotations
-    k = np.empty((len(r), 4, 4))
-    k[:, 0, 0] = r[:, 0, 0] - r[:, 1, 1] - r[:, 2, 2]
-    k[:, 1, 1] = r[:, 1, 1] - r[:, 0, 0] - r[:, 2, 2]
-    k[:, 2, 2] = r[:, 2, 2] - r[:, 0, 0] - r[:, 1, 1]
-    k[:, 3, 3] = r[:, 0, 0] + r[:, 1, 1] + r[:, 2, 2]
-    k[:, 0, 1] = k[:, 1, 0] = r[:, 1, 0] + r[:, 0, 1]
-    k[:, 0, 2] = k[:, 2, 0] = r[:, 2, 0] + r[:, 0, 2]
-    k[:, 1, 2] = k[:, 2, 1] = r[:, 2, 1] + r[:, 1, 2]
-    k[:, 0, 3] = k[:, 3, 0] = r[:, 2, 1] - r[:, 1, 2]
-    k[:, 1, 3] = k[:, 3, 1] = r[:, 0, 2] - r[:, 2, 0]
-    k[:, 2, 3] = k[:, 3, 2] = r[:, 1, 0] - r[:, 0, 1]
-    _, vectors = np.linalg.eigh(k / 3.0)
-    q = vectors[:, :, -1]
-    q *= np.where(q[:, 3:] < 0, -1.0, 1.0)
-    return q
+    u, _, vt = np.linalg.svd(rotations)
+    u[:, :, 2] *= np.linalg.det(u @ vt)[:, None]
+    return Rotation.from_matrix(u @ vt).as_quat(canonical=True)
 
 
 def static_frames(cameras: tuple[str, ...], task: str) -> list[tuple[str, str, np.ndarray, np.ndarray]]:
