@@ -9,7 +9,6 @@ layout itself against store files.
 from __future__ import annotations
 
 import json
-from collections.abc import Iterator
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -21,19 +20,7 @@ from surgeme.segmentation.recording import PredictionWriter
 from surgeme.store import inspect
 from surgeme.store.format import TOPIC_PREDICTED, calibration_topic, flow_topic, image_topic
 from tests.conftest import no_temporaries
-
-
-def names(value: Any) -> Iterator[str]:
-    """Every string of a config, keys included (the 3D panel keys its topic settings by topic)."""
-    if isinstance(value, str):
-        yield value
-    elif isinstance(value, dict):
-        for key, item in value.items():
-            yield key
-            yield from names(item)
-    elif isinstance(value, list):
-        for item in value:
-            yield from names(item)
+from tests.test_foxglove_layout import names
 
 
 def topics_named(layout: dict[str, Any]) -> set[str]:

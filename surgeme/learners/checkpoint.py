@@ -16,6 +16,7 @@ import torch
 from surgeme.errors import SurgemeError
 from surgeme.files import write_atomic
 from surgeme.learners.settings import TrainSettings
+from surgeme.records import known_fields, record_version
 
 CHECKPOINT_FORMAT = 1
 """The version of ``Checkpoint``; a checkpoint that records a newer one is refused (a newer surgeme wrote
@@ -55,17 +56,11 @@ class Checkpoint:
     def from_dict(cls, data: Any, path: Path | str) -> Checkpoint:
         """The record of ``path``'s state; a checkpoint without ``format`` (as written before the record
         had one) is version 1. Keys this version does not know are left out."""
-        version = data.get("format", 1) if isinstance(data, dict) else 1
-        if not isinstance(version, int) or version > CHECKPOINT_FORMAT:
-            raise SurgemeError(
-                f"{path}: a checkpoint of format {version}, newer than this surgeme reads "
-                f"({CHECKPOINT_FORMAT}); upgrade surgeme"
-            )
+        version = record_version(data, path, "a checkpoint", CHECKPOINT_FORMAT)
         missing = [k for k in REQUIRED if not isinstance(data, dict) or k not in data]
         if missing:
             raise SurgemeError(f"{path}: not a surgeme checkpoint (lacks {', '.join(missing)})")
-        known = {f.name for f in dataclasses.fields(cls)}
-        values = {k: v for k, v in data.items() if k in known}
+        values = known_fields(cls, data)
         values["format"] = version
         try:
             values["settings"] = TrainSettings.from_json(values["settings"])

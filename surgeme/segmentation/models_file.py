@@ -15,6 +15,7 @@ import torch
 
 from surgeme.errors import SurgemeError, one_line
 from surgeme.files import write_atomic
+from surgeme.records import known_fields, record_version
 from surgeme.store import TableInfo
 
 MODELS_FILE = "models.pt"
@@ -112,17 +113,11 @@ class ModelsFile:
     def from_dict(cls, data: Any, path: Path | str) -> ModelsFile:
         """The record of ``path``'s content; a file without ``format`` is version 1. Keys this version does
         not know are left out."""
-        version = data.get("format", 1) if isinstance(data, dict) else 1
-        if not isinstance(version, int) or version > MODELS_FORMAT:
-            raise SurgemeError(
-                f"{path}: a models file of format {version}, newer than this surgeme reads "
-                f"({MODELS_FORMAT}); upgrade surgeme"
-            )
+        version = record_version(data, path, "a models file", MODELS_FORMAT)
         missing = [k for k in REQUIRED if not isinstance(data, dict) or k not in data]
         if missing:
             raise SurgemeError(f"{path}: not a surgeme models file (lacks {', '.join(missing)})")
-        known = {f.name for f in dataclasses.fields(cls)}
-        values = {k: v for k, v in data.items() if k in known}
+        values = known_fields(cls, data)
         values["format"] = version
         try:
             values["encoder"] = TableInfo.from_metadata(values["encoder"], path)

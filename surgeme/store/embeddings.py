@@ -25,6 +25,7 @@ import pyarrow.parquet as pq
 
 from surgeme.errors import SurgemeError
 from surgeme.files import atomic_path
+from surgeme.records import known_fields, record_version
 from surgeme.store.format import LABEL_COLUMNS
 
 EMBEDDING_COLUMNS: tuple[str, ...] = (*LABEL_COLUMNS, "encoder_tasks", "checkpoint", "embedding")
@@ -72,14 +73,8 @@ class TableInfo:
     def from_metadata(cls, data: dict[str, Any], path: Path | str) -> TableInfo:
         """The record of ``path``'s metadata; tables of 0.2.0 and earlier carry no ``format`` (version 1).
         Keys this version does not know are left out."""
-        version = data.get("format", 1)
-        if not isinstance(version, int) or version > TABLE_FORMAT:
-            raise SurgemeError(
-                f"{path}: an embeddings table of format {version}, newer than this surgeme reads "
-                f"({TABLE_FORMAT}); upgrade surgeme"
-            )
-        known = {f.name for f in dataclasses.fields(cls)}
-        values = {k: v for k, v in data.items() if k in known}
+        record_version(data, path, "an embeddings table", TABLE_FORMAT)
+        values = known_fields(cls, data)
         for name in ("size", "cameras", "encoder_tasks"):
             if isinstance(values.get(name), list):
                 values[name] = tuple(values[name])

@@ -27,6 +27,7 @@ import pyarrow as pa
 from google.protobuf import descriptor_pb2, descriptor_pool, message_factory, timestamp_pb2
 
 from surgeme.errors import SurgemeError
+from surgeme.records import known_fields, record_version
 from surgeme.vocabulary import GESTURES, MANIPULATOR_FIELDS, MANIPULATORS
 
 STORE_FORMAT = 2
@@ -326,12 +327,6 @@ def _file_names() -> dict[str, str]:
     }
 
 
-def _known(cls: type, data: dict[str, Any]) -> dict[str, Any]:
-    """The items of ``data`` that are fields of the dataclass ``cls`` (keys it does not know left out)."""
-    names = {f.name for f in dataclasses.fields(cls)}
-    return {k: v for k, v in data.items() if k in names}
-
-
 @dataclass(frozen=True)
 class StoreInfo:
     """What a store is, as its ``info.json`` says: for people (``surgeme inspect STORE``) and for readers,
@@ -363,17 +358,12 @@ class StoreInfo:
         version does not know are left out."""
         if not isinstance(data, dict):
             raise SurgemeError(f"{path}: unreadable store description (not a JSON object)")
-        version = data.get("format_version", 1)
-        if not isinstance(version, int) or version > STORE_FORMAT:
-            raise SurgemeError(
-                f"{path}: a store of format {version}, newer than this surgeme reads ({STORE_FORMAT}); "
-                "upgrade surgeme"
-            )
-        values = _known(cls, data)
+        version = record_version(data, path, "a store", STORE_FORMAT, key="format_version")
+        values = known_fields(cls, data)
         values["format_version"] = version
         try:
-            values["counts"] = StoreCounts(**_known(StoreCounts, values.get("counts", {})))
-            window = _known(StoreWindow, values.get("window", {}))
+            values["counts"] = StoreCounts(**known_fields(StoreCounts, values.get("counts", {})))
+            window = known_fields(StoreWindow, values.get("window", {}))
             window["policies"] = tuple(window.get("policies", POLICIES))
             values["window"] = StoreWindow(**window)
             for name in ("fps", "settings"):
