@@ -26,6 +26,14 @@ def record_version(data: Any, path: Path | str, what: str, current: int, key: st
     return version
 
 
+def require_keys(data: Any, path: Path | str, what: str, required: tuple[str, ...]) -> None:
+    """Refuse ``data`` that is not a mapping holding every key of ``required``; ``what`` names the record
+    (``"checkpoint"``) in the one-line error."""
+    missing = [k for k in required if not isinstance(data, dict) or k not in data]
+    if missing:
+        raise SurgemeError(f"{path}: not a surgeme {what} (lacks {', '.join(missing)})")
+
+
 def known_fields(cls: type, data: dict[str, Any]) -> dict[str, Any]:
     """The items of ``data`` that are fields of the dataclass ``cls``."""
     names = {f.name for f in dataclasses.fields(cls)}

@@ -16,7 +16,7 @@ import torch
 from surgeme.errors import SurgemeError
 from surgeme.files import write_atomic
 from surgeme.learners.settings import TrainSettings
-from surgeme.records import known_fields, record_version
+from surgeme.records import known_fields, record_version, require_keys
 
 CHECKPOINT_FORMAT = 1
 """The version of ``Checkpoint``; a checkpoint that records a newer one is refused (a newer surgeme wrote
@@ -57,9 +57,7 @@ class Checkpoint:
         """The record of ``path``'s state; a checkpoint without ``format`` (as written before the record
         had one) is version 1. Keys this version does not know are left out."""
         version = record_version(data, path, "a checkpoint", CHECKPOINT_FORMAT)
-        missing = [k for k in REQUIRED if not isinstance(data, dict) or k not in data]
-        if missing:
-            raise SurgemeError(f"{path}: not a surgeme checkpoint (lacks {', '.join(missing)})")
+        require_keys(data, path, "checkpoint", REQUIRED)
         values = known_fields(cls, data)
         values["format"] = version
         try:

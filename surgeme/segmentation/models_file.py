@@ -15,7 +15,7 @@ import torch
 
 from surgeme.errors import SurgemeError, one_line
 from surgeme.files import write_atomic
-from surgeme.records import known_fields, record_version
+from surgeme.records import known_fields, record_version, require_keys
 from surgeme.store import TableInfo
 
 MODELS_FILE = "models.pt"
@@ -114,9 +114,7 @@ class ModelsFile:
         """The record of ``path``'s content; a file without ``format`` is version 1. Keys this version does
         not know are left out."""
         version = record_version(data, path, "a models file", MODELS_FORMAT)
-        missing = [k for k in REQUIRED if not isinstance(data, dict) or k not in data]
-        if missing:
-            raise SurgemeError(f"{path}: not a surgeme models file (lacks {', '.join(missing)})")
+        require_keys(data, path, "models file", REQUIRED)
         values = known_fields(cls, data)
         values["format"] = version
         try:

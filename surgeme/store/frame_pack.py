@@ -33,6 +33,8 @@ MAGIC = b"SGMPACK1"
 LEVEL = 1
 """zstd level 1: within 3 % of level 3's size on quantised flow, compressing 15 % faster."""
 _TAIL = struct.Struct("<I8s")
+_LOCAL = threading.local()
+"""Each thread's own decompressor (``_decompressor``)."""
 
 
 def write_pack(path: Path | str, arrays: Iterable[np.ndarray], shape: tuple[int, ...], dtype) -> int:
@@ -58,8 +60,6 @@ def write_pack(path: Path | str, arrays: Iterable[np.ndarray], shape: tuple[int,
 
 class FramePack:
     """A pack opened for reading: ``read(i)`` is array ``i``; ``len(pack)`` the number of arrays."""
-
-    _local = threading.local()
 
     def __init__(self, path: Path | str) -> None:
         self.path = Path(path)
@@ -111,7 +111,6 @@ class FramePack:
 
 def _decompressor() -> zstandard.ZstdDecompressor:
     """One decompressor per thread: a decompressor must not be used by two threads at once."""
-    local = FramePack._local
-    if not hasattr(local, "decompressor"):
-        local.decompressor = zstandard.ZstdDecompressor()
-    return local.decompressor
+    if not hasattr(_LOCAL, "decompressor"):
+        _LOCAL.decompressor = zstandard.ZstdDecompressor()
+    return _LOCAL.decompressor
